@@ -1,0 +1,45 @@
+//! Fixed-step integrators for `ẋ = f(x)` on the flat state vector.
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::StateVector;
+
+/// A fixed-step ODE integrator.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Integrator {
+    /// Explicit (forward) Euler: first order, one derivative per step.
+    Euler,
+    /// Classic fourth-order Runge–Kutta: four derivatives per step (default).
+    #[default]
+    Rk4,
+}
+
+impl Integrator {
+    /// One step of size `h` from `x` for the derivative `f`.
+    #[inline]
+    pub fn step<F: Fn(&StateVector) -> StateVector>(
+        &self,
+        f: F,
+        x: &StateVector,
+        h: f64,
+    ) -> StateVector {
+        match self {
+            Integrator::Euler => x + f(x) * h,
+            Integrator::Rk4 => {
+                let k1 = f(x);
+                let k2 = f(&(x + k1 * (0.5 * h)));
+                let k3 = f(&(x + k2 * (0.5 * h)));
+                let k4 = f(&(x + k3 * h));
+                x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0)
+            }
+        }
+    }
+
+    /// Order of accuracy (global error ∝ hᵒʳᵈᵉʳ).
+    pub fn order(&self) -> u32 {
+        match self {
+            Integrator::Euler => 1,
+            Integrator::Rk4 => 4,
+        }
+    }
+}
