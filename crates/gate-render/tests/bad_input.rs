@@ -1,0 +1,109 @@
+//! Bad input gets a typed error naming the value: zero or absurd
+//! resolution, a field of view outside (0°, 180°), a non-finite or
+//! non-unit pose, an empty batch, a non-finite gate, bad disturbances.
+
+mod common;
+use common::*;
+use gate_render::{
+    CameraConfig, Pose, RenderError, RenderSettings, Renderer, RendererConfig, Scene,
+};
+use glam::{Quat, Vec3};
+
+fn cfg(camera: CameraConfig) -> RendererConfig {
+    RendererConfig {
+        camera,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn bad_camera_configs_are_rejected_before_touching_the_gpu() {
+    let e = Renderer::new(cfg(CameraConfig {
+        width: 0,
+        ..Default::default()
+    }))
+    .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            RenderError::InvalidResolution {
+                field: "width",
+                value: 0,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = Renderer::new(cfg(CameraConfig {
+        height: 100_000,
+        ..Default::default()
+    }))
+    .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            RenderError::InvalidResolution {
+                field: "height",
+                value: 100_000,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    for fov in [0.0, 180.0, -10.0, f32::NAN, 200.0] {
+        let e = Renderer::new(cfg(CameraConfig {
+            hfov_deg: fov,
+            ..Default::default()
+        }))
+        .unwrap_err();
+        assert!(
+            matches!(e, RenderError::InvalidFieldOfView { .. }),
+            "{fov}: {e}"
+        );
+        assert!(e.to_string().contains("field of view"));
+    }
+}
+
+#[test]
+fn bad_poses_batches_and_scenes_are_rejected() {
+    let mut r = renderer();
+    r.set_scene(&Scene::new(vec![gate(Vec3::new(5.0, 0.0, 2.0), 0.0)]))
+        .unwrap();
+    let s = RenderSettings::default();
+    assert!(matches!(r.render(&[], &s), Err(RenderError::EmptyBatch)));
+    let good = Pose::from_yaw(Vec3::new(0.0, 0.0, 2.0), 0.0);
+    let nan = Pose::new(Vec3::new(f32::NAN, 0.0, 0.0), Quat::IDENTITY);
+    assert!(matches!(
+        r.render(&[good, good, nan], &s),
+        Err(RenderError::NonFinitePose { index: 2 })
+    ));
+    let non_unit = Pose::new(Vec3::ZERO, Quat::from_xyzw(0.0, 0.0, 0.0, 2.0));
+    assert!(matches!(
+        r.render(&[non_unit], &s),
+        Err(RenderError::NonFinitePose { index: 0 })
+    ));
+    let mut bad_gate = gate(Vec3::ZERO, 0.0);
+    bad_gate.pose.position.z = f32::INFINITY;
+    assert!(matches!(
+        r.set_scene(&Scene::new(vec![gate(Vec3::ONE, 0.0), bad_gate])),
+        Err(RenderError::NonFiniteGate { index: 1 })
+    ));
+    let e = r
+        .render(
+            &[good],
+            &RenderSettings {
+                brightness: f32::NAN,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+    assert!(matches!(
+        e,
+        RenderError::InvalidConfig {
+            field: "brightness",
+            ..
+        }
+    ));
+    // The renderer still works after the errors.
+    assert_eq!(r.render(&[good], &s).unwrap().n, 1);
+}
