@@ -1,0 +1,1043 @@
+//! The vectorised racing environment.
+//!
+//! # Observations
+//!
+//! Teacher (privileged), [`TEACHER_OBS_DIM`] = 43 floats per env, slices
+//! named in [`TEACHER_LAYOUT`]:
+//!
+//! | slice | size | content |
+//! |---|---|---|
+//! | `rotation` | 9 | world-from-body rotation matrix, row-major |
+//! | `velocity` | 3 | world velocity (m/s) |
+//! | `body_rates` | 3 | body rates (rad/s) |
+//! | `next_gate` | 12 | the target gate's four opening corners minus the drone position (world frame, m) |
+//! | `gate_after` | 12 | the following gate's corners minus the target gate's corners (m) |
+//! | `prev_action` | 4 | the previous normalised action |
+//!
+//! The position used for `next_gate` is the *estimated* one: the truth plus
+//! the simulated VIO drift when [`Disturbances::position_drift_m_s`] > 0.
+//!
+//! Student state s̄, [`STUDENT_STATE_DIM`] = 15 floats (no position, no
+//! gates), slices in [`STUDENT_LAYOUT`]: `rotation` (9), `velocity` (3),
+//! `specific_force` (3, the accelerometer in the body frame, m/s²), each
+//! with optional Gaussian noise ([`Disturbances::state_noise_std`]).
+//!
+//! # Actions
+//!
+//! Four floats in [−1, 1]: collective thrust mapped linearly onto the
+//! airframe's range, and body rates scaled by its rate limits
+//! ([`ActionMapping`]). Values outside are clamped; NaN is an error.
+//!
+//! # Rewards
+//!
+//! Per step, each term kept separately in [`RewardTerms`]:
+//! `progress·Δs + perception·exp(−‖p_c‖ − ‖ṗ_c‖) − body_rate·‖ω‖² −
+//! crash·[crashed] + gate·[passed]`, with `s` the projection of the
+//! position on the line from the previous gate's centre (the start, for the
+//! first gate) to the target gate's, and `p_c` the target gate's centre in
+//! normalised image coordinates (`r_p = 0` when it is behind the camera).
+
+use std::sync::Arc;
+
+use gate_render::{CameraConfig, GateSpec, Pose};
+use glam::{DQuat, DVec3, Mat3, Vec2, Vec3};
+use quad_dynamics::{Command, QuadModel, QuadParams, QuadState};
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::collision::{Crossing, crossing, touches_frame};
+use crate::error::{RaceError, Result};
+use crate::track::{DRONE_RADIUS_M, Track};
+
+/// Floats in one teacher observation.
+pub const TEACHER_OBS_DIM: usize = 43;
+/// Floats in one student state s̄.
+pub const STUDENT_STATE_DIM: usize = 15;
+/// Floats in one action.
+pub const ACTION_DIM: usize = 4;
+
+/// Named slices of the teacher observation.
+pub const TEACHER_LAYOUT: [(&str, std::ops::Range<usize>); 6] = [
+    ("rotation", 0..9),
+    ("velocity", 9..12),
+    ("body_rates", 12..15),
+    ("next_gate", 15..27),
+    ("gate_after", 27..39),
+    ("prev_action", 39..43),
+];
+
+/// Named slices of the student state.
+pub const STUDENT_LAYOUT: [(&str, std::ops::Range<usize>); 3] = [
+    ("rotation", 0..9),
+    ("velocity", 9..12),
+    ("specific_force", 12..15),
+];
+
+/// Which observation [`RaceVecEnv`] writes through the [`VecEnv`] trait.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ObsKind {
+    /// The privileged teacher observation (default).
+    #[default]
+    Teacher,
+    /// The student's partial state s̄ (images come from the renderer).
+    StudentState,
+}
+
+/// Reward weights (per step).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardConfig {
+    /// Weight of the progress along the gate-to-gate centre line, per metre
+    /// (default: 1.0).
+    pub progress: f32,
+    /// Weight of the perception-aware term `exp(−‖p_c‖ − ‖ṗ_c‖)` per step;
+    /// 0 switches it off (default: 0.02).
+    pub perception: f32,
+    /// Weight of the body-rate penalty `‖ω‖²` per step (default: 0.0005).
+    pub body_rate: f32,
+    /// Penalty for a crash (default: 5.0).
+    pub crash: f32,
+    /// Bonus for passing a gate (default: 1.0).
+    pub gate: f32,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self {
+            progress: 1.0,
+            perception: 0.02,
+            body_rate: 0.0005,
+            crash: 5.0,
+            gate: 1.0,
+        }
+    }
+}
+
+/// The reward of one step (or an episode's sum), term by term; the reward
+/// is `total()`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RewardTerms {
+    /// Weighted progress.
+    pub progress: f32,
+    /// Weighted perception-aware term.
+    pub perception: f32,
+    /// Weighted body-rate penalty (≤ 0).
+    pub body_rate: f32,
+    /// Crash penalty (≤ 0).
+    pub crash: f32,
+    /// Gate bonus.
+    pub gate: f32,
+}
+
+impl RewardTerms {
+    /// Sum of the terms.
+    pub fn total(&self) -> f32 {
+        self.progress + self.perception + self.body_rate + self.crash + self.gate
+    }
+
+    fn add(&mut self, o: &Self) {
+        self.progress += o.progress;
+        self.perception += o.perception;
+        self.body_rate += o.body_rate;
+        self.crash += o.crash;
+        self.gate += o.gate;
+    }
+}
+
+/// Disturbances of the observations (the paper's robustness experiments).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Disturbances {
+    /// Std of the Gaussian noise added to every component of the student
+    /// state (default: 0; the paper tests 0.04–0.28).
+    pub state_noise_std: f32,
+    /// Rate at which the position the teacher observes drifts from the truth
+    /// (m/s), in a random direction drawn per episode (default: 0).
+    pub position_drift_m_s: f32,
+}
+
+/// How episodes start.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InitConfig {
+    /// Uniform jitter of the start position per axis (m) (default: 0.1).
+    pub jitter_m: f32,
+    /// Probability of starting instead at a random point on a random
+    /// gate-to-gate segment, hovering and facing the next gate (training
+    /// curriculum; default: 0).
+    pub along_track_prob: f32,
+}
+
+impl Default for InitConfig {
+    fn default() -> Self {
+        Self {
+            jitter_m: 0.1,
+            along_track_prob: 0.0,
+        }
+    }
+}
+
+/// Everything that defines a [`RaceVecEnv`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnvConfig {
+    /// The track (default: `circle`).
+    pub track: Track,
+    /// The airframe (default: agile_flight).
+    pub airframe: QuadParams,
+    /// The camera for the perception-aware reward and rendering.
+    pub camera: CameraConfig,
+    /// Reward weights.
+    pub reward: RewardConfig,
+    /// Start distribution.
+    pub init: InitConfig,
+    /// Observation disturbances.
+    pub disturbances: Disturbances,
+    /// Control period (s) (default: 0.02, 50 Hz).
+    pub dt_s: f64,
+    /// Episode time limit (s); reaching it truncates (default: 20).
+    pub max_episode_s: f64,
+    /// Crossing a target gate's plane this far outside its frame counts as
+    /// a miss (m); farther crossings are ignored (default: 1.5).
+    pub miss_margin_m: f32,
+    /// Observation written through [`VecEnv`] (default: teacher).
+    pub obs_kind: ObsKind,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            track: Track::circle(),
+            airframe: QuadParams::agile_flight(),
+            camera: CameraConfig::default(),
+            reward: RewardConfig::default(),
+            init: InitConfig::default(),
+            disturbances: Disturbances::default(),
+            dt_s: 0.02,
+            max_episode_s: 20.0,
+            miss_margin_m: 1.5,
+            obs_kind: ObsKind::Teacher,
+        }
+    }
+}
+
+impl EnvConfig {
+    /// The default configuration on `track`.
+    pub fn for_track(track: Track) -> Self {
+        Self {
+            track,
+            ..Default::default()
+        }
+    }
+
+    /// Checks the track, airframe, camera and the numbers.
+    pub fn validate(&self) -> Result<()> {
+        self.track.validate()?;
+        self.airframe.validate()?;
+        self.camera.validate()?;
+        let bad = |field: &str, reason: String| {
+            Err(RaceError::InvalidConfig {
+                field: field.into(),
+                reason,
+            })
+        };
+        if !(self.dt_s.is_finite() && self.dt_s > 0.0) {
+            return bad("dt_s", format!("must be positive, got {}", self.dt_s));
+        }
+        if !(self.max_episode_s.is_finite() && self.max_episode_s > self.dt_s) {
+            return bad(
+                "max_episode_s",
+                format!("must exceed dt_s, got {}", self.max_episode_s),
+            );
+        }
+        let r = &self.reward;
+        if [r.progress, r.perception, r.body_rate, r.crash, r.gate]
+            .iter()
+            .any(|v| !v.is_finite())
+        {
+            return bad("reward", "weights must be finite".into());
+        }
+        let d = &self.disturbances;
+        if !(d.state_noise_std.is_finite()
+            && d.state_noise_std >= 0.0
+            && d.position_drift_m_s.is_finite()
+            && d.position_drift_m_s >= 0.0)
+        {
+            return bad(
+                "disturbances",
+                format!("must be finite and >= 0, got {d:?}"),
+            );
+        }
+        if !(self.init.jitter_m.is_finite()
+            && self.init.jitter_m >= 0.0
+            && (0.0..=1.0).contains(&self.init.along_track_prob))
+        {
+            return bad(
+                "init",
+                format!(
+                    "jitter_m >= 0 and along_track_prob in [0, 1], got {:?}",
+                    self.init
+                ),
+            );
+        }
+        if !(self.miss_margin_m.is_finite() && self.miss_margin_m >= 0.0) {
+            return bad(
+                "miss_margin_m",
+                format!("must be >= 0, got {}", self.miss_margin_m),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Maps normalised actions to commands and back.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ActionMapping {
+    /// Collective thrust range (m/s²).
+    pub thrust_range_m_s2: (f32, f32),
+    /// Body-rate limits (rad/s).
+    pub rate_limits_rad_s: [f32; 3],
+}
+
+impl ActionMapping {
+    /// The mapping for an airframe model.
+    pub fn new(model: &QuadModel) -> Self {
+        let (lo, hi) = model.collective_thrust_range_m_s2();
+        let r = model.params().body_rate_max_rad_s;
+        Self {
+            thrust_range_m_s2: (lo as f32, hi as f32),
+            rate_limits_rad_s: [r[0] as f32, r[1] as f32, r[2] as f32],
+        }
+    }
+
+    /// Command for a normalised action (clamped to [−1, 1]).
+    pub fn to_command(&self, a: &[f32]) -> Command {
+        let c = |x: f32| x.clamp(-1.0, 1.0);
+        let (lo, hi) = self.thrust_range_m_s2;
+        Command::CollectiveThrustBodyRates {
+            thrust_m_s2: lo + 0.5 * (c(a[0]) + 1.0) * (hi - lo),
+            body_rates_rad_s: [
+                c(a[1]) * self.rate_limits_rad_s[0],
+                c(a[2]) * self.rate_limits_rad_s[1],
+                c(a[3]) * self.rate_limits_rad_s[2],
+            ],
+        }
+    }
+
+    /// Normalised action for a thrust and body rates (clamped to [−1, 1]).
+    pub fn to_action(&self, thrust_m_s2: f32, rates_rad_s: [f32; 3]) -> [f32; 4] {
+        let (lo, hi) = self.thrust_range_m_s2;
+        let t = (2.0 * (thrust_m_s2 - lo) / (hi - lo) - 1.0).clamp(-1.0, 1.0);
+        let r = |k: usize| (rates_rad_s[k] / self.rate_limits_rad_s[k]).clamp(-1.0, 1.0);
+        [t, r(0), r(1), r(2)]
+    }
+}
+
+/// Why an episode ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum EpisodeEnd {
+    /// All laps flown.
+    Finished,
+    /// Touched a gate frame (index of the gate).
+    GateCollision(usize),
+    /// Touched the floor.
+    Floor,
+    /// Left the world box (walls or ceiling).
+    OutOfBounds,
+    /// Crossed the target gate's plane outside its frame.
+    MissedGate,
+    /// Flew through the target gate against its direction.
+    WrongDirection,
+    /// The physics produced a non-finite state.
+    Numerical,
+    /// The time limit was reached (truncation, not termination).
+    TimeLimit,
+}
+
+impl EpisodeEnd {
+    /// Whether this end is a crash (a failure that terminates).
+    pub fn is_crash(&self) -> bool {
+        !matches!(self, EpisodeEnd::Finished | EpisodeEnd::TimeLimit)
+    }
+
+    /// A short name for reports.
+    pub fn reason(&self) -> String {
+        match self {
+            EpisodeEnd::Finished => "finished".into(),
+            EpisodeEnd::GateCollision(g) => format!("collision with gate {g}"),
+            EpisodeEnd::Floor => "floor".into(),
+            EpisodeEnd::OutOfBounds => "out of bounds".into(),
+            EpisodeEnd::MissedGate => "missed gate".into(),
+            EpisodeEnd::WrongDirection => "wrong direction".into(),
+            EpisodeEnd::Numerical => "numerical".into(),
+            EpisodeEnd::TimeLimit => "time limit".into(),
+        }
+    }
+}
+
+/// Statistics of one finished episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeStats {
+    /// The env it ran in.
+    pub env: usize,
+    /// How it ended.
+    pub end: EpisodeEnd,
+    /// Undiscounted return.
+    pub ret: f32,
+    /// Return term by term.
+    pub terms: RewardTerms,
+    /// Control steps.
+    pub length: u32,
+    /// Duration (s).
+    pub time_s: f64,
+    /// Gates passed (over all laps).
+    pub gates_passed: usize,
+    /// Index of the target gate when it ended.
+    pub target_gate: usize,
+    /// Time at which each lap was completed, from the episode start (s).
+    pub lap_times_s: Vec<f64>,
+    /// Fraction of steps with the target gate's centre inside the image.
+    pub gate_in_view_fraction: f32,
+}
+
+/// Buffers that [`VecEnv::step`] writes, preallocated by
+/// [`StepBuffers::new`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StepBuffers {
+    /// Observations after the step (of the next episode for envs that were
+    /// reset), `[n × obs_dim]`.
+    pub obs: Vec<f32>,
+    /// Rewards, `[n]`.
+    pub rewards: Vec<f32>,
+    /// Episode ended by a terminal event (crash or finish), `[n]`.
+    pub terminated: Vec<bool>,
+    /// Episode cut by the time limit, `[n]`.
+    pub truncated: Vec<bool>,
+    /// For envs that ended: the last observation of the old episode (to
+    /// bootstrap truncated episodes), `[n × obs_dim]`; stale elsewhere.
+    pub final_obs: Vec<f32>,
+    /// Episodes that ended in this step.
+    pub episodes: Vec<EpisodeStats>,
+}
+
+impl StepBuffers {
+    /// Buffers for `n` envs with observations of `obs_dim` floats.
+    pub fn new(n: usize, obs_dim: usize) -> Self {
+        Self {
+            obs: vec![0.0; n * obs_dim],
+            rewards: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            final_obs: vec![0.0; n * obs_dim],
+            episodes: Vec::new(),
+        }
+    }
+}
+
+/// A batch of environments stepped together (gym-style, auto-reset).
+pub trait VecEnv {
+    /// Number of environments.
+    fn num_envs(&self) -> usize;
+    /// Floats per observation.
+    fn obs_dim(&self) -> usize;
+    /// Floats per action.
+    fn action_dim(&self) -> usize;
+    /// Resets every env and writes the first observations (`[n × obs_dim]`).
+    fn reset(&mut self, obs: &mut [f32]) -> Result<()>;
+    /// Steps every env with `actions` (`[n × action_dim]`) and writes `out`;
+    /// finished episodes are reset automatically and reported in
+    /// `out.episodes`.
+    fn step(&mut self, actions: &[f32], out: &mut StepBuffers) -> Result<()>;
+}
+
+/// State of one env.
+#[derive(Clone, Debug)]
+struct Env {
+    quad: QuadState,
+    rng: SmallRng,
+    time_s: f64,
+    steps: u32,
+    /// Gates passed in this episode (the target is `passed % n_gates`).
+    passed: usize,
+    /// Projection of the position on the current centre-line segment.
+    progress_s: f32,
+    prev_pc: Option<Vec2>,
+    prev_action: [f32; 4],
+    drift: Vec3,
+    drift_dir: Vec3,
+    specific_force: Vec3,
+    ret: f32,
+    terms: RewardTerms,
+    in_view_steps: u32,
+    lap_times: Vec<f64>,
+}
+
+/// Shared, immutable data of all envs.
+#[derive(Debug)]
+struct Shared {
+    cfg: EnvConfig,
+    model: QuadModel,
+    gates: Vec<GateSpec>,
+    mapping: ActionMapping,
+    noise: Normal<f32>,
+}
+
+/// The racing environment, vectorised over `n` envs with rayon.
+///
+/// Each env owns a seeded RNG (seed `seed + env index`), so results are
+/// identical whatever the number of threads.
+#[derive(Debug)]
+pub struct RaceVecEnv {
+    shared: Arc<Shared>,
+    envs: Vec<Env>,
+}
+
+/// Per-step outcome of one env (internal).
+struct StepResult {
+    reward: f32,
+    end: Option<EpisodeEnd>,
+}
+
+impl Shared {
+    fn n_gates(&self) -> usize {
+        self.gates.len()
+    }
+
+    /// Segment for the centre-line progress: from the previous gate centre
+    /// (the start for the very first gate) to the target gate centre.
+    fn segment(&self, passed: usize) -> (Vec3, Vec3) {
+        let n = self.n_gates();
+        let target = self.gates[passed % n].pose.position;
+        let from = if passed == 0 {
+            Vec3::from_array(self.cfg.track.start.position_m)
+        } else {
+            self.gates[(passed - 1) % n].pose.position
+        };
+        (from, target)
+    }
+
+    fn progress_of(&self, passed: usize, p: Vec3) -> f32 {
+        let (a, b) = self.segment(passed);
+        let d = (b - a).normalize_or_zero();
+        (p - a).dot(d)
+    }
+
+    fn body_pose(q: &QuadState) -> Pose {
+        Pose::new(
+            q.pos_world.as_vec3(),
+            q.quat_world_from_body.as_quat().normalize(),
+        )
+    }
+
+    fn reset_env(&self, e: &mut Env) {
+        let cfg = &self.cfg;
+        let n = self.n_gates();
+        let j = cfg.init.jitter_m;
+        let jitter = |rng: &mut SmallRng| {
+            if j > 0.0 {
+                rng.random_range(-j..=j)
+            } else {
+                0.0
+            }
+        };
+        let mut passed = 0usize;
+        let (pos, yaw) = if cfg.init.along_track_prob > 0.0
+            && e.rng.random::<f32>() < cfg.init.along_track_prob
+        {
+            // Hover somewhere on a random segment, facing its target gate.
+            passed = e.rng.random_range(0..n);
+            let (a, b) = self.segment(passed);
+            let f = e.rng.random_range(0.1..0.7f32);
+            let p = a.lerp(b, f);
+            let d = b - p;
+            (p, d.y.atan2(d.x))
+        } else {
+            let s = cfg.track.start;
+            (Vec3::from_array(s.position_m), s.yaw_deg.to_radians())
+        };
+        let mut p = pos + Vec3::new(jitter(&mut e.rng), jitter(&mut e.rng), jitter(&mut e.rng));
+        // Never start touching a frame, the floor or a wall.
+        if !cfg.track.world_box.contains(p, DRONE_RADIUS_M)
+            || self
+                .gates
+                .iter()
+                .any(|g| touches_frame(g, p, DRONE_RADIUS_M))
+        {
+            p = pos;
+        }
+        e.quad = self.model.hover_state(p.as_dvec3(), yaw as f64);
+        e.time_s = 0.0;
+        e.steps = 0;
+        e.passed = passed;
+        e.progress_s = self.progress_of(passed, p);
+        e.prev_pc = None;
+        e.prev_action = self
+            .mapping
+            .to_action(quad_dynamics::GRAVITY_M_S2 as f32, [0.0; 3]);
+        e.drift = Vec3::ZERO;
+        let dir = Vec3::new(
+            e.rng.random_range(-1.0..1.0),
+            e.rng.random_range(-1.0..1.0),
+            e.rng.random_range(-1.0..1.0),
+        );
+        e.drift_dir = dir.normalize_or(Vec3::X);
+        e.specific_force = Vec3::new(0.0, 0.0, quad_dynamics::GRAVITY_M_S2 as f32);
+        e.ret = 0.0;
+        e.terms = RewardTerms::default();
+        e.in_view_steps = 0;
+        e.lap_times.clear();
+    }
+
+    fn step_env(&self, e: &mut Env, action: &[f32]) -> StepResult {
+        let cfg = &self.cfg;
+        let n = self.n_gates();
+        let cmd = self.mapping.to_command(action);
+        let p0 = e.quad.pos_world.as_vec3();
+        let mut terms = RewardTerms::default();
+        let mut end = None;
+        match self.model.step(&mut e.quad, &cmd, cfg.dt_s) {
+            Ok(out) => e.specific_force = out.specific_force_body_m_s2.as_vec3(),
+            Err(_) => end = Some(EpisodeEnd::Numerical),
+        }
+        e.time_s += cfg.dt_s;
+        e.steps += 1;
+        e.prev_action.copy_from_slice(&action[..4]);
+        for a in &mut e.prev_action {
+            *a = a.clamp(-1.0, 1.0);
+        }
+        e.drift += e.drift_dir * (cfg.disturbances.position_drift_m_s * cfg.dt_s as f32);
+        let p1 = e.quad.pos_world.as_vec3();
+
+        if end.is_none() {
+            let target = e.passed % n;
+            match crossing(&self.gates[target], p0, p1, cfg.miss_margin_m) {
+                Crossing::Passed => {
+                    e.passed += 1;
+                    terms.gate = cfg.reward.gate;
+                    if e.passed % n == 0 {
+                        e.lap_times.push(e.time_s);
+                    }
+                    if e.passed >= cfg.track.gates_to_pass() {
+                        end = Some(EpisodeEnd::Finished);
+                    }
+                    // Progress restarts on the new segment.
+                    e.progress_s = self.progress_of(e.passed, p1);
+                    e.prev_pc = None;
+                }
+                Crossing::Backwards => end = Some(EpisodeEnd::WrongDirection),
+                Crossing::Missed => end = Some(EpisodeEnd::MissedGate),
+                Crossing::None => {}
+            }
+        }
+        if end.is_none() || end == Some(EpisodeEnd::Finished) {
+            // Collisions: floor, walls/ceiling, any gate frame.
+            let crash = if p1.z - DRONE_RADIUS_M <= cfg.track.world_box.min_m[2] {
+                Some(EpisodeEnd::Floor)
+            } else if !cfg.track.world_box.contains(p1, DRONE_RADIUS_M) {
+                Some(EpisodeEnd::OutOfBounds)
+            } else {
+                self.gates
+                    .iter()
+                    .position(|g| touches_frame(g, p1, DRONE_RADIUS_M))
+                    .map(EpisodeEnd::GateCollision)
+            };
+            if crash.is_some() {
+                end = crash;
+            }
+        }
+        if end.is_none() {
+            let s = self.progress_of(e.passed, p1);
+            terms.progress = cfg.reward.progress * (s - e.progress_s);
+            e.progress_s = s;
+        }
+        // Perception-aware term on the target gate's centre.
+        if end.is_none() {
+            let target = &self.gates[e.passed % n];
+            let proj = cfg
+                .camera
+                .project(&Self::body_pose(&e.quad), target.pose.position);
+            if proj.in_frame {
+                e.in_view_steps += 1;
+            }
+            if proj.in_front {
+                let pc = proj.normalized;
+                let vel = e
+                    .prev_pc
+                    .map_or(Vec2::ZERO, |prev| (pc - prev) / cfg.dt_s as f32);
+                if cfg.reward.perception != 0.0 {
+                    terms.perception = cfg.reward.perception * (-pc.length() - vel.length()).exp();
+                }
+                e.prev_pc = Some(pc);
+            } else {
+                e.prev_pc = None;
+            }
+            let w = e.quad.body_rates_rad_s.as_vec3();
+            terms.body_rate = -cfg.reward.body_rate * w.length_squared();
+        }
+        if end.is_some_and(|x| x.is_crash()) {
+            terms.crash = -cfg.reward.crash;
+        }
+        if end.is_none() && e.time_s >= cfg.max_episode_s - 1e-9 {
+            end = Some(EpisodeEnd::TimeLimit);
+        }
+        let reward = terms.total();
+        e.ret += reward;
+        e.terms.add(&terms);
+        StepResult { reward, end }
+    }
+
+    fn write_teacher_obs(&self, e: &Env, out: &mut [f32]) {
+        let n = self.n_gates();
+        let q = &e.quad;
+        let r = Mat3::from_quat(q.quat_world_from_body.as_quat());
+        // Row-major rotation matrix.
+        let rt = r.transpose().to_cols_array();
+        out[0..9].copy_from_slice(&rt);
+        out[9..12].copy_from_slice(&q.vel_world.as_vec3().to_array());
+        out[12..15].copy_from_slice(&q.body_rates_rad_s.as_vec3().to_array());
+        let p_est = q.pos_world.as_vec3() + e.drift;
+        let target = e.passed % n;
+        let c0 = self.gates[target].opening_corners();
+        let c1 = self.gates[(target + 1) % n].opening_corners();
+        for k in 0..4 {
+            out[15 + 3 * k..18 + 3 * k].copy_from_slice(&(c0[k] - p_est).to_array());
+            out[27 + 3 * k..30 + 3 * k].copy_from_slice(&(c1[k] - c0[k]).to_array());
+        }
+        out[39..43].copy_from_slice(&e.prev_action);
+    }
+
+    fn write_student_state(&self, e: &mut Env, out: &mut [f32]) {
+        let q = &e.quad;
+        let r = Mat3::from_quat(q.quat_world_from_body.as_quat());
+        out[0..9].copy_from_slice(&r.transpose().to_cols_array());
+        out[9..12].copy_from_slice(&q.vel_world.as_vec3().to_array());
+        out[12..15].copy_from_slice(&e.specific_force.to_array());
+        if self.cfg.disturbances.state_noise_std > 0.0 {
+            for v in out.iter_mut() {
+                *v += self.noise.sample(&mut e.rng);
+            }
+        }
+    }
+
+    fn write_obs(&self, e: &mut Env, out: &mut [f32]) {
+        match self.cfg.obs_kind {
+            ObsKind::Teacher => self.write_teacher_obs(e, out),
+            ObsKind::StudentState => self.write_student_state(e, out),
+        }
+    }
+
+    fn stats(&self, env: usize, e: &Env, end: EpisodeEnd) -> EpisodeStats {
+        EpisodeStats {
+            env,
+            end,
+            ret: e.ret,
+            terms: e.terms,
+            length: e.steps,
+            time_s: e.time_s,
+            gates_passed: e.passed,
+            target_gate: e.passed % self.n_gates(),
+            lap_times_s: e.lap_times.clone(),
+            gate_in_view_fraction: e.in_view_steps as f32 / e.steps.max(1) as f32,
+        }
+    }
+}
+
+/// Envs handed to one rayon task.
+const MIN_CHUNK: usize = 16;
+
+impl RaceVecEnv {
+    /// `n` envs with configuration `cfg`; env `i` is seeded with `seed + i`.
+    pub fn new(cfg: EnvConfig, n: usize, seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        if n == 0 {
+            return Err(RaceError::InvalidConfig {
+                field: "n_envs".into(),
+                reason: "need at least one env".into(),
+            });
+        }
+        let model = QuadModel::new(cfg.airframe.clone())?;
+        let mapping = ActionMapping::new(&model);
+        let gates = cfg.track.gate_specs();
+        let noise = Normal::new(0.0, cfg.disturbances.state_noise_std.max(0.0)).map_err(|e| {
+            RaceError::InvalidConfig {
+                field: "disturbances.state_noise_std".into(),
+                reason: e.to_string(),
+            }
+        })?;
+        let shared = Arc::new(Shared {
+            cfg,
+            model,
+            gates,
+            mapping,
+            noise,
+        });
+        let envs = (0..n)
+            .map(|i| {
+                let mut e = Env {
+                    quad: shared.model.hover_state(DVec3::ZERO, 0.0),
+                    rng: SmallRng::seed_from_u64(seed.wrapping_add(i as u64)),
+                    time_s: 0.0,
+                    steps: 0,
+                    passed: 0,
+                    progress_s: 0.0,
+                    prev_pc: None,
+                    prev_action: [0.0; 4],
+                    drift: Vec3::ZERO,
+                    drift_dir: Vec3::X,
+                    specific_force: Vec3::ZERO,
+                    ret: 0.0,
+                    terms: RewardTerms::default(),
+                    in_view_steps: 0,
+                    lap_times: Vec::new(),
+                };
+                shared.reset_env(&mut e);
+                e
+            })
+            .collect();
+        Ok(Self { shared, envs })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EnvConfig {
+        &self.shared.cfg
+    }
+
+    /// The action mapping of the airframe.
+    pub fn action_mapping(&self) -> ActionMapping {
+        self.shared.mapping
+    }
+
+    /// The airframe model.
+    pub fn model(&self) -> &QuadModel {
+        &self.shared.model
+    }
+
+    /// The true simulator state of env `i`.
+    pub fn state(&self, i: usize) -> &QuadState {
+        &self.envs[i].quad
+    }
+
+    /// Index of env `i`'s target gate.
+    pub fn target_gate(&self, i: usize) -> usize {
+        self.envs[i].passed % self.shared.n_gates()
+    }
+
+    /// Gates env `i` has passed in its current episode.
+    pub fn gates_passed(&self, i: usize) -> usize {
+        self.envs[i].passed
+    }
+
+    /// Time since env `i`'s episode started (s).
+    pub fn episode_time_s(&self, i: usize) -> f64 {
+        self.envs[i].time_s
+    }
+
+    /// Body poses of all envs, for the renderer.
+    pub fn body_poses(&self) -> Vec<Pose> {
+        self.envs
+            .iter()
+            .map(|e| Shared::body_pose(&e.quad))
+            .collect()
+    }
+
+    /// Sets env `i`'s state (for scripted tests and custom starts). The
+    /// episode continues with the same target gate; progress restarts from
+    /// the new position.
+    pub fn set_state(&mut self, i: usize, state: QuadState) -> Result<()> {
+        if let Some(field) = state.first_non_finite() {
+            return Err(RaceError::InvalidConfig {
+                field: format!("state of env {i}"),
+                reason: format!("`{field}` is not finite"),
+            });
+        }
+        let e = &mut self.envs[i];
+        e.quad = state;
+        e.progress_s = self.shared.progress_of(e.passed, state.pos_world.as_vec3());
+        e.prev_pc = None;
+        Ok(())
+    }
+
+    /// Writes every env's teacher observation (`[n × TEACHER_OBS_DIM]`).
+    pub fn write_teacher_obs(&self, out: &mut [f32]) -> Result<()> {
+        check_len("teacher_obs", out.len(), self.envs.len() * TEACHER_OBS_DIM)?;
+        for (e, o) in self.envs.iter().zip(out.chunks_exact_mut(TEACHER_OBS_DIM)) {
+            self.shared.write_teacher_obs(e, o);
+        }
+        Ok(())
+    }
+
+    /// Writes every env's student state (`[n × STUDENT_STATE_DIM]`),
+    /// including the configured noise (which advances the envs' RNGs).
+    pub fn write_student_state(&mut self, out: &mut [f32]) -> Result<()> {
+        check_len(
+            "student_state",
+            out.len(),
+            self.envs.len() * STUDENT_STATE_DIM,
+        )?;
+        let shared = &self.shared;
+        for (e, o) in self
+            .envs
+            .iter_mut()
+            .zip(out.chunks_exact_mut(STUDENT_STATE_DIM))
+        {
+            shared.write_student_state(e, o);
+        }
+        Ok(())
+    }
+
+    /// Resets env `i` to a new episode (without reporting statistics).
+    pub fn reset_env(&mut self, i: usize) {
+        let shared = &self.shared;
+        shared.reset_env(&mut self.envs[i]);
+    }
+
+    /// Checks an action buffer: length and finiteness; the error names the
+    /// first bad env.
+    pub fn check_actions(&self, actions: &[f32]) -> Result<()> {
+        check_len("actions", actions.len(), self.envs.len() * ACTION_DIM)?;
+        if let Some(k) = actions.iter().position(|a| !a.is_finite()) {
+            return Err(RaceError::NonFiniteAction {
+                env: k / ACTION_DIM,
+                component: k % ACTION_DIM,
+                value: actions[k],
+            });
+        }
+        Ok(())
+    }
+
+    /// Steps every env without resetting finished ones; returns each env's
+    /// end, if it ended. Used by the evaluation, where each env runs one
+    /// episode. Envs in `done` are not stepped.
+    pub fn step_no_reset(
+        &mut self,
+        actions: &[f32],
+        done: &[bool],
+        rewards: &mut [f32],
+    ) -> Result<Vec<Option<EpisodeStats>>> {
+        self.check_actions(actions)?;
+        check_len("done", done.len(), self.envs.len())?;
+        check_len("rewards", rewards.len(), self.envs.len())?;
+        let shared = &self.shared;
+        Ok(self
+            .envs
+            .par_iter_mut()
+            .zip(actions.par_chunks_exact(ACTION_DIM))
+            .zip(rewards.par_iter_mut())
+            .zip(done.par_iter())
+            .with_min_len(MIN_CHUNK)
+            .enumerate()
+            .map(|(i, (((e, a), r), &d))| {
+                if d {
+                    *r = 0.0;
+                    return None;
+                }
+                let res = shared.step_env(e, a);
+                *r = res.reward;
+                res.end.map(|end| shared.stats(i, e, end))
+            })
+            .collect())
+    }
+}
+
+fn check_len(what: &'static str, got: usize, expected: usize) -> Result<()> {
+    if got != expected {
+        Err(RaceError::BufferLength {
+            what,
+            expected,
+            got,
+        })
+    } else {
+        Ok(())
+    }
+}
+
+impl VecEnv for RaceVecEnv {
+    fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    fn obs_dim(&self) -> usize {
+        match self.shared.cfg.obs_kind {
+            ObsKind::Teacher => TEACHER_OBS_DIM,
+            ObsKind::StudentState => STUDENT_STATE_DIM,
+        }
+    }
+
+    fn action_dim(&self) -> usize {
+        ACTION_DIM
+    }
+
+    fn reset(&mut self, obs: &mut [f32]) -> Result<()> {
+        let d = self.obs_dim();
+        check_len("obs", obs.len(), self.envs.len() * d)?;
+        let shared = &self.shared;
+        self.envs
+            .par_iter_mut()
+            .zip(obs.par_chunks_exact_mut(d))
+            .for_each(|(e, o)| {
+                shared.reset_env(e);
+                shared.write_obs(e, o);
+            });
+        Ok(())
+    }
+
+    fn step(&mut self, actions: &[f32], out: &mut StepBuffers) -> Result<()> {
+        let n = self.envs.len();
+        let d = self.obs_dim();
+        self.check_actions(actions)?;
+        check_len("obs", out.obs.len(), n * d)?;
+        check_len("final_obs", out.final_obs.len(), n * d)?;
+        check_len("rewards", out.rewards.len(), n)?;
+        check_len("terminated", out.terminated.len(), n)?;
+        check_len("truncated", out.truncated.len(), n)?;
+        let shared = &self.shared;
+        let finished: Vec<Option<EpisodeStats>> = self
+            .envs
+            .par_iter_mut()
+            .zip(actions.par_chunks_exact(ACTION_DIM))
+            .zip(out.obs.par_chunks_exact_mut(d))
+            .zip(out.final_obs.par_chunks_exact_mut(d))
+            .zip(out.rewards.par_iter_mut())
+            .zip(
+                out.terminated
+                    .par_iter_mut()
+                    .zip(out.truncated.par_iter_mut()),
+            )
+            .with_min_len(MIN_CHUNK)
+            .enumerate()
+            .map(|(i, (((((e, a), o), fo), r), (term, trunc)))| {
+                let res = shared.step_env(e, a);
+                *r = res.reward;
+                *term = res.end.is_some_and(|x| x != EpisodeEnd::TimeLimit);
+                *trunc = res.end == Some(EpisodeEnd::TimeLimit);
+                let stats = res.end.map(|end| {
+                    shared.write_obs(e, fo);
+                    let s = shared.stats(i, e, end);
+                    shared.reset_env(e);
+                    s
+                });
+                shared.write_obs(e, o);
+                stats
+            })
+            .collect();
+        out.episodes.clear();
+        out.episodes.extend(finished.into_iter().flatten());
+        Ok(())
+    }
+}
+
+/// Teacher-observation helper: the slice named `name` of one observation.
+pub fn teacher_slice<'a>(obs: &'a [f32], name: &str) -> Option<&'a [f32]> {
+    TEACHER_LAYOUT
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, r)| &obs[r.clone()])
+}
+
+/// The rotation of a quaternion state as glam `f32` (helper for callers).
+pub fn attitude_f32(q: DQuat) -> glam::Quat {
+    q.as_quat().normalize()
+}

@@ -1,0 +1,310 @@
+//! The evaluation protocol of the paper: N episodes (default 10) from the
+//! start pose jittered uniformly by ±0.1 m per axis, seeded; lap time
+//! (mean ± std over successful episodes), success rate, and the reason of
+//! every failure, optionally under disturbances.
+
+use gate_render::{DistractorConfig, ImageBatch, RenderSettings, Renderer, RendererConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::env::{
+    ACTION_DIM, EnvConfig, EpisodeEnd, RaceVecEnv, STUDENT_STATE_DIM, TEACHER_OBS_DIM,
+};
+use crate::error::{RaceError, Result};
+use crate::policy::{Policy, PolicyInput, Privileged};
+
+/// What to evaluate and under which disturbances.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EvalConfig {
+    /// The environment (track, airframe, camera, state noise, drift). Its
+    /// `init.jitter_m` is the start jitter (default: 0.1 m);
+    /// `init.along_track_prob` is ignored (episodes start at the start).
+    pub env: EnvConfig,
+    /// Number of episodes (default: 10).
+    pub episodes: usize,
+    /// Seed of the start jitter and the disturbances (default: 0).
+    pub seed: u64,
+    /// Image disturbances (for policies that see images).
+    pub render: RenderSettings,
+    /// Distractors in the scene (for policies that see images).
+    pub distractors: DistractorConfig,
+    /// Keep every episode's positions (for plots) (default: false).
+    pub record_trajectories: bool,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        let mut env = EnvConfig {
+            max_episode_s: 60.0,
+            ..Default::default()
+        };
+        env.init.jitter_m = 0.1;
+        Self {
+            env,
+            episodes: 10,
+            seed: 0,
+            render: RenderSettings::default(),
+            distractors: DistractorConfig::default(),
+            record_trajectories: false,
+        }
+    }
+}
+
+impl EvalConfig {
+    /// The default protocol on a track.
+    pub fn for_track(track: crate::Track) -> Self {
+        let mut c = Self::default();
+        c.env.track = track;
+        c
+    }
+}
+
+/// One failed episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Failure {
+    /// Episode index.
+    pub episode: usize,
+    /// Why it failed (e.g. `collision with gate 3`, `time limit`).
+    pub reason: String,
+    /// The gate it was flying to.
+    pub gate_index: usize,
+    /// When it ended (s).
+    pub time_s: f64,
+}
+
+/// The disturbance settings of an evaluation, as reported.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DisturbanceReport {
+    /// Brightness scale of the images.
+    pub brightness: f32,
+    /// Hue shift of the images.
+    pub hue_shift: f32,
+    /// Blue-box distractors.
+    pub blue_boxes: usize,
+    /// Random-object distractors.
+    pub random_objects: usize,
+    /// Std of the student-state noise.
+    pub state_noise_std: f32,
+    /// Position drift rate (m/s).
+    pub position_drift_m_s: f32,
+}
+
+/// The result of [`evaluate`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// Track name.
+    pub track: String,
+    /// Policy name.
+    pub policy: String,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Episodes that completed every lap without crashing.
+    pub successes: usize,
+    /// `successes / episodes`.
+    pub success_rate: f64,
+    /// Mean lap time over successful episodes (s); `None` without any.
+    pub lap_time_mean_s: Option<f64>,
+    /// Standard deviation of the lap time (s).
+    pub lap_time_std_s: Option<f64>,
+    /// Lap time of each successful episode: time from the start to passing
+    /// the last gate of the first lap (s).
+    pub lap_times_s: Vec<f64>,
+    /// Every failed episode.
+    pub failures: Vec<Failure>,
+    /// Disturbances in force.
+    pub disturbances: DisturbanceReport,
+    /// Mean fraction of steps with the target gate's centre in the image.
+    pub gate_in_view_fraction: f64,
+    /// Positions of each episode (when recorded).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub trajectories: Vec<Vec<[f32; 3]>>,
+}
+
+impl EvalReport {
+    /// The markdown table header matching [`EvalReport::markdown_row`].
+    pub fn markdown_header() -> String {
+        "| track | policy | success | lap time (s) | disturbance |\n|---|---|---|---|---|".into()
+    }
+
+    /// One markdown table row.
+    pub fn markdown_row(&self) -> String {
+        let lap = match (self.lap_time_mean_s, self.lap_time_std_s) {
+            (Some(m), Some(s)) => format!("{m:.2} ± {s:.2}"),
+            _ => "–".into(),
+        };
+        let d = &self.disturbances;
+        let mut dist = Vec::new();
+        if d.brightness != 1.0 {
+            dist.push(format!("brightness {}", d.brightness));
+        }
+        if d.hue_shift != 0.0 {
+            dist.push(format!("hue {:+}", d.hue_shift));
+        }
+        if d.blue_boxes > 0 {
+            dist.push(format!("{} blue boxes", d.blue_boxes));
+        }
+        if d.random_objects > 0 {
+            dist.push(format!("{} random objects", d.random_objects));
+        }
+        if d.state_noise_std > 0.0 {
+            dist.push(format!("state noise {}", d.state_noise_std));
+        }
+        if d.position_drift_m_s > 0.0 {
+            dist.push(format!("drift {} m/s", d.position_drift_m_s));
+        }
+        let dist = if dist.is_empty() {
+            "none".to_string()
+        } else {
+            dist.join(", ")
+        };
+        format!(
+            "| {} | {} | {}/{} ({:.0} %) | {} | {} |",
+            self.track,
+            self.policy,
+            self.successes,
+            self.episodes,
+            100.0 * self.success_rate,
+            lap,
+            dist
+        )
+    }
+}
+
+/// Runs the protocol; renders camera images (one renderer, created here)
+/// only if the policy needs them.
+pub fn evaluate(policy: &mut dyn Policy, cfg: &EvalConfig) -> Result<EvalReport> {
+    let mut renderer = if policy.needs_images() {
+        Some(Renderer::new(RendererConfig {
+            camera: cfg.env.camera,
+            ..Default::default()
+        })?)
+    } else {
+        None
+    };
+    evaluate_with_renderer(policy, cfg, renderer.as_mut())
+}
+
+/// [`evaluate`] with a caller-provided renderer (reused across calls).
+pub fn evaluate_with_renderer(
+    policy: &mut dyn Policy,
+    cfg: &EvalConfig,
+    mut renderer: Option<&mut Renderer>,
+) -> Result<EvalReport> {
+    if cfg.episodes == 0 {
+        return Err(RaceError::InvalidConfig {
+            field: "episodes".into(),
+            reason: "need at least one episode".into(),
+        });
+    }
+    let mut env_cfg = cfg.env.clone();
+    env_cfg.init.along_track_prob = 0.0;
+    let n = cfg.episodes;
+    let mut env = RaceVecEnv::new(env_cfg, n, cfg.seed)?;
+    if policy.needs_images() {
+        let r = renderer.as_deref_mut().ok_or_else(|| RaceError::Policy {
+            policy: policy.name(),
+            message: "needs images but no renderer was given".into(),
+        })?;
+        r.set_scene(&cfg.env.track.scene().with_distractors(&cfg.distractors))?;
+    }
+    for i in 0..n {
+        policy.reset(i);
+    }
+    let mut teacher = vec![0.0; n * TEACHER_OBS_DIM];
+    let mut student = vec![0.0; n * STUDENT_STATE_DIM];
+    let mut actions = vec![0.0; n * ACTION_DIM];
+    let mut rewards = vec![0.0; n];
+    let mut done = vec![false; n];
+    let mut ends: Vec<Option<crate::env::EpisodeStats>> = vec![None; n];
+    let mut images = ImageBatch::default();
+    let mut trajectories = vec![Vec::new(); if cfg.record_trajectories { n } else { 0 }];
+    while done.iter().any(|d| !d) {
+        env.write_teacher_obs(&mut teacher)?;
+        env.write_student_state(&mut student)?;
+        let privileged: Vec<Privileged> = (0..n)
+            .map(|i| Privileged {
+                state: *env.state(i),
+                target_gate: env.target_gate(i),
+                gates_passed: env.gates_passed(i),
+                time_s: env.episode_time_s(i),
+            })
+            .collect();
+        let imgs = match renderer.as_deref_mut() {
+            Some(r) if policy.needs_images() => {
+                r.render_into(&env.body_poses(), &cfg.render, &mut images)?;
+                Some(&images)
+            }
+            _ => None,
+        };
+        let input = PolicyInput {
+            n,
+            teacher_obs: &teacher,
+            student_state: &student,
+            images: imgs,
+            privileged: &privileged,
+        };
+        policy.act(&input, &mut actions)?;
+        // A policy's bad action for a finished env must not stop the others.
+        for (i, d) in done.iter().enumerate() {
+            if *d {
+                actions[i * ACTION_DIM..(i + 1) * ACTION_DIM].fill(0.0);
+            }
+        }
+        let finished = env.step_no_reset(&actions, &done, &mut rewards)?;
+        for (i, f) in finished.into_iter().enumerate() {
+            if cfg.record_trajectories && !done[i] {
+                trajectories[i].push(env.state(i).pos_world.as_vec3().to_array());
+            }
+            if let Some(s) = f {
+                done[i] = true;
+                ends[i] = Some(s);
+            }
+        }
+    }
+    let mut lap_times = Vec::new();
+    let mut failures = Vec::new();
+    let mut in_view = 0.0;
+    for (i, e) in ends.iter().enumerate() {
+        let Some(s) = e else { continue };
+        in_view += s.gate_in_view_fraction as f64 / n as f64;
+        if s.end == EpisodeEnd::Finished {
+            lap_times.push(s.lap_times_s.first().copied().unwrap_or(s.time_s));
+        } else {
+            failures.push(Failure {
+                episode: i,
+                reason: s.end.reason(),
+                gate_index: s.target_gate,
+                time_s: s.time_s,
+            });
+        }
+    }
+    let successes = lap_times.len();
+    let (mean, std) = if successes > 0 {
+        let m = lap_times.iter().sum::<f64>() / successes as f64;
+        let v = lap_times.iter().map(|t| (t - m) * (t - m)).sum::<f64>() / successes as f64;
+        (Some(m), Some(v.sqrt()))
+    } else {
+        (None, None)
+    };
+    Ok(EvalReport {
+        track: cfg.env.track.name.clone(),
+        policy: policy.name(),
+        episodes: n,
+        successes,
+        success_rate: successes as f64 / n as f64,
+        lap_time_mean_s: mean,
+        lap_time_std_s: std,
+        lap_times_s: lap_times,
+        failures,
+        disturbances: DisturbanceReport {
+            brightness: cfg.render.brightness,
+            hue_shift: cfg.render.hue_shift,
+            blue_boxes: cfg.distractors.blue_boxes,
+            random_objects: cfg.distractors.random_objects,
+            state_noise_std: cfg.env.disturbances.state_noise_std,
+            position_drift_m_s: cfg.env.disturbances.position_drift_m_s,
+        },
+        gate_in_view_fraction: in_view,
+        trajectories,
+    })
+}

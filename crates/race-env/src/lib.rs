@@ -1,0 +1,20 @@
+#![doc = include_str!("../README.md")]
+
+pub mod baseline;
+pub mod collision;
+pub mod env;
+pub mod error;
+pub mod eval;
+pub mod policy;
+pub mod track;
+
+pub use baseline::{BaselineConfig, BaselinePolicy};
+pub use env::{
+    ACTION_DIM, ActionMapping, Disturbances, EnvConfig, EpisodeEnd, EpisodeStats, InitConfig,
+    ObsKind, RaceVecEnv, RewardConfig, RewardTerms, STUDENT_LAYOUT, STUDENT_STATE_DIM, StepBuffers,
+    TEACHER_LAYOUT, TEACHER_OBS_DIM, VecEnv,
+};
+pub use error::{RaceError, Result};
+pub use eval::{EvalConfig, EvalReport, Failure, evaluate, evaluate_with_renderer};
+pub use policy::{Policy, PolicyInput, Privileged};
+pub use track::{DRONE_RADIUS_M, Gate, StartPose, Track, WorldBox};

@@ -1,0 +1,405 @@
+//! Racing tracks: gates with full poses, a start pose, the world box, laps.
+//!
+//! Angles in files are degrees; a gate's yaw is the heading of its
+//! traversal direction (its local x axis), applied as yaw, then pitch, then
+//! roll (Z-Y-X). Tracks load from TOML (`configs/tracks/*.toml` ships the
+//! built-ins) and are checked by [`Track::validate`].
+
+use gate_render::{GateSpec, Pose, RoomSpec, Scene};
+use glam::{EulerRot, Quat, Vec3};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{RaceError, Result};
+
+/// Radius of the sphere that stands for the drone in collision checks (m).
+pub const DRONE_RADIUS_M: f32 = 0.15;
+
+/// One gate of a track.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Gate {
+    /// Centre of the opening (m).
+    pub position_m: [f32; 3],
+    /// Heading of the traversal direction (deg).
+    pub yaw_deg: f32,
+    /// Pitch of the traversal direction (deg) (default: 0, upright).
+    pub pitch_deg: f32,
+    /// Roll about the traversal direction (deg) (default: 0).
+    pub roll_deg: f32,
+    /// Side of the square opening (m) (default: 1.5).
+    pub opening_m: f32,
+    /// Width of the frame (m) (default: 0.25).
+    pub frame_width_m: f32,
+    /// Thickness of the frame along the traversal axis (m) (default: 0.2).
+    pub depth_m: f32,
+}
+
+impl Default for Gate {
+    fn default() -> Self {
+        Self {
+            position_m: [0.0; 3],
+            yaw_deg: 0.0,
+            pitch_deg: 0.0,
+            roll_deg: 0.0,
+            opening_m: 1.5,
+            frame_width_m: 0.25,
+            depth_m: 0.2,
+        }
+    }
+}
+
+impl Gate {
+    /// An upright gate at `position_m` whose traversal direction has heading
+    /// `yaw_deg`.
+    pub fn upright(position_m: [f32; 3], yaw_deg: f32) -> Self {
+        Self {
+            position_m,
+            yaw_deg,
+            ..Default::default()
+        }
+    }
+
+    /// World pose of the gate (x = traversal direction).
+    pub fn pose(&self) -> Pose {
+        Pose::new(
+            Vec3::from_array(self.position_m),
+            Quat::from_euler(
+                EulerRot::ZYX,
+                self.yaw_deg.to_radians(),
+                self.pitch_deg.to_radians(),
+                self.roll_deg.to_radians(),
+            ),
+        )
+    }
+
+    /// The renderer's description of this gate.
+    pub fn spec(&self) -> GateSpec {
+        GateSpec {
+            pose: self.pose(),
+            opening_m: self.opening_m,
+            frame_width_m: self.frame_width_m,
+            depth_m: self.depth_m,
+        }
+    }
+
+    fn finite(&self) -> bool {
+        self.position_m.iter().all(|v| v.is_finite())
+            && [
+                self.yaw_deg,
+                self.pitch_deg,
+                self.roll_deg,
+                self.opening_m,
+                self.frame_width_m,
+                self.depth_m,
+            ]
+            .iter()
+            .all(|v| v.is_finite())
+    }
+}
+
+/// Where episodes start: hovering at `position_m`, facing `yaw_deg`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StartPose {
+    /// Start position (m).
+    pub position_m: [f32; 3],
+    /// Start heading (deg).
+    pub yaw_deg: f32,
+}
+
+/// The flyable volume: an axis-aligned box; its bottom face is the floor.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorldBox {
+    /// Lowest corner (m) (default: [−15, −10, 0]).
+    pub min_m: [f32; 3],
+    /// Highest corner (m) (default: [15, 10, 8]).
+    pub max_m: [f32; 3],
+}
+
+impl Default for WorldBox {
+    fn default() -> Self {
+        Self {
+            min_m: [-15.0, -10.0, 0.0],
+            max_m: [15.0, 10.0, 8.0],
+        }
+    }
+}
+
+impl WorldBox {
+    /// Whether `p` is inside, at least `margin` from every face.
+    pub fn contains(&self, p: Vec3, margin: f32) -> bool {
+        let (lo, hi) = (Vec3::from_array(self.min_m), Vec3::from_array(self.max_m));
+        p.cmpge(lo + margin).all() && p.cmple(hi - margin).all()
+    }
+
+    /// The renderer's warehouse matching this box.
+    pub fn room(&self) -> RoomSpec {
+        let (lo, hi) = (Vec3::from_array(self.min_m), Vec3::from_array(self.max_m));
+        RoomSpec {
+            size_m: (hi - lo).to_array(),
+            floor_center_m: [0.5 * (lo.x + hi.x), 0.5 * (lo.y + hi.y)],
+        }
+    }
+}
+
+/// A racing track.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Track {
+    /// Name (e.g. `circle`).
+    pub name: String,
+    /// Gates, flown in order.
+    pub gates: Vec<Gate>,
+    /// Start pose.
+    pub start: StartPose,
+    /// The flyable volume.
+    #[serde(default)]
+    pub world_box: WorldBox,
+    /// Laps to fly; `> 1` loops the track (default: 1).
+    #[serde(default = "one")]
+    pub laps: u32,
+}
+
+fn one() -> u32 {
+    1
+}
+
+impl Track {
+    /// Names of the built-in tracks.
+    pub const BUILT_IN: [&'static str; 3] = ["circle", "figure8", "splits"];
+
+    /// A built-in track by name.
+    pub fn built_in(name: &str) -> Result<Self> {
+        match name {
+            "circle" => Ok(Self::circle()),
+            "figure8" => Ok(Self::figure8()),
+            "splits" => Ok(Self::splits()),
+            other => Err(RaceError::UnknownTrack {
+                name: other.to_string(),
+            }),
+        }
+    }
+
+    /// Six gates on a circle of radius 6 m at 2.5 m, flown counter-clockwise.
+    pub fn circle() -> Self {
+        let gates = (0..6)
+            .map(|k| {
+                let th = -90.0f32 + 60.0 * k as f32;
+                let r = th.to_radians();
+                Gate::upright([6.0 * r.cos(), 6.0 * r.sin(), 2.5], th + 90.0)
+            })
+            .collect();
+        Self {
+            name: "circle".into(),
+            gates,
+            start: StartPose {
+                position_m: [-4.0, -6.0, 2.5],
+                yaw_deg: 0.0,
+            },
+            world_box: WorldBox::default(),
+            laps: 1,
+        }
+    }
+
+    /// Eight gates on a figure eight, `x = 8 sin t, y = 8 sin t cos t,
+    /// z = 2.5 + 0.75 cos t`, at `t = π/8 + kπ/4`; the two crossings of the
+    /// middle are at different heights.
+    pub fn figure8() -> Self {
+        let gates = (0..8)
+            .map(|k| {
+                let t = std::f32::consts::PI / 8.0 + k as f32 * std::f32::consts::PI / 4.0;
+                let (x, y, z) = (8.0 * t.sin(), 8.0 * t.sin() * t.cos(), 2.5 + 0.75 * t.cos());
+                let (dx, dy) = (8.0 * t.cos(), 8.0 * (2.0 * t).cos());
+                Gate::upright([x, y, z], dy.atan2(dx).to_degrees())
+            })
+            .collect();
+        Self {
+            name: "figure8".into(),
+            gates,
+            start: StartPose {
+                position_m: [0.0, 0.0, 3.25],
+                yaw_deg: 45.0,
+            },
+            world_box: WorldBox::default(),
+            laps: 1,
+        }
+    }
+
+    /// The Split-S track of the time-optimal planning literature; gates 4
+    /// and 5 are stacked (the split-S).
+    pub fn splits() -> Self {
+        let g = [
+            ([-1.1, -1.6, 3.6], 0.0),
+            ([9.2, 6.6, 1.0], -20.0),
+            ([9.2, -4.0, 1.2], -130.0),
+            ([-4.5, -6.0, 3.5], 180.0),
+            ([-4.5, -6.0, 1.05], 0.0),
+            ([4.75, -0.9, 1.2], 70.0),
+            ([-2.8, 6.8, 1.2], 200.0),
+        ];
+        let gates: Vec<Gate> = g.iter().map(|&(p, y)| Gate::upright(p, y)).collect();
+        let start = [-5.0f32, 4.5, 1.2];
+        let first = gates[0].position_m;
+        let yaw = (first[1] - start[1])
+            .atan2(first[0] - start[0])
+            .to_degrees();
+        Self {
+            name: "splits".into(),
+            gates,
+            start: StartPose {
+                position_m: start,
+                yaw_deg: yaw,
+            },
+            world_box: WorldBox::default(),
+            laps: 1,
+        }
+    }
+
+    /// Checks the track; the error names the gate or field.
+    ///
+    /// Fails on fewer than two gates, non-finite numbers, non-positive gate
+    /// sizes or laps, a gate whose frame leaves the world box, and a start
+    /// outside the world box or touching a gate frame.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: String, reason: String| {
+            Err(RaceError::InvalidTrack {
+                track: self.name.clone(),
+                field,
+                reason,
+            })
+        };
+        if self.gates.len() < 2 {
+            return bad(
+                "gates".into(),
+                format!("need at least 2 gates, got {}", self.gates.len()),
+            );
+        }
+        if self.laps == 0 {
+            return bad("laps".into(), "must be at least 1".into());
+        }
+        let wb = &self.world_box;
+        if wb.min_m.iter().chain(&wb.max_m).any(|v| !v.is_finite())
+            || (0..3).any(|k| wb.max_m[k] <= wb.min_m[k])
+        {
+            return bad(
+                "world_box".into(),
+                format!(
+                    "needs finite min < max, got {:?} .. {:?}",
+                    wb.min_m, wb.max_m
+                ),
+            );
+        }
+        for (i, g) in self.gates.iter().enumerate() {
+            if !g.finite() {
+                return bad(format!("gates[{i}]"), "has a non-finite number".into());
+            }
+            if g.opening_m <= 0.0 || g.frame_width_m <= 0.0 || g.depth_m <= 0.0 {
+                return bad(
+                    format!("gates[{i}]"),
+                    "opening_m, frame_width_m and depth_m must be positive".into(),
+                );
+            }
+            let spec = g.spec();
+            for b in spec.frame_boxes() {
+                let h = b.half_extents;
+                for sx in [-1.0, 1.0] {
+                    for sy in [-1.0, 1.0] {
+                        for sz in [-1.0, 1.0] {
+                            let c = b
+                                .pose
+                                .transform_point(Vec3::new(sx * h.x, sy * h.y, sz * h.z));
+                            if !wb.contains(c, 0.0) {
+                                return bad(
+                                    format!("gates[{i}]"),
+                                    format!("frame corner {c:?} is outside the world box"),
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let s = &self.start;
+        if s.position_m.iter().any(|v| !v.is_finite()) || !s.yaw_deg.is_finite() {
+            return bad("start".into(), "has a non-finite number".into());
+        }
+        let p = Vec3::from_array(s.position_m);
+        if !wb.contains(p, DRONE_RADIUS_M) {
+            return bad(
+                "start".into(),
+                format!("{p:?} is outside the world box (or within the drone radius of a face)"),
+            );
+        }
+        for (i, g) in self.gates.iter().enumerate() {
+            if crate::collision::touches_frame(&g.spec(), p, DRONE_RADIUS_M) {
+                return bad(
+                    "start".into(),
+                    format!("{p:?} touches the frame of gate {i}"),
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Parses and validates TOML.
+    pub fn from_toml_str(text: &str) -> Result<Self> {
+        let t: Self = toml::from_str(text).map_err(|e| RaceError::Toml {
+            path: None,
+            message: e.to_string(),
+        })?;
+        t.validate()?;
+        Ok(t)
+    }
+
+    /// Reads and validates a TOML track file.
+    pub fn from_toml_file(path: impl AsRef<std::path::Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| RaceError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let t: Self = toml::from_str(&text).map_err(|e| RaceError::Toml {
+            path: Some(path.display().to_string()),
+            message: e.to_string(),
+        })?;
+        t.validate()?;
+        Ok(t)
+    }
+
+    /// A built-in name or a path to a TOML file.
+    pub fn load(name_or_path: &str) -> Result<Self> {
+        if Self::BUILT_IN.contains(&name_or_path) {
+            Self::built_in(name_or_path)
+        } else {
+            Self::from_toml_file(name_or_path)
+        }
+    }
+
+    /// Serialises to TOML.
+    pub fn to_toml_string(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| RaceError::Toml {
+            path: None,
+            message: e.to_string(),
+        })
+    }
+
+    /// The gate specs in world coordinates.
+    pub fn gate_specs(&self) -> Vec<GateSpec> {
+        self.gates.iter().map(Gate::spec).collect()
+    }
+
+    /// The renderer's scene: these gates in a warehouse matching the world box.
+    pub fn scene(&self) -> Scene {
+        Scene {
+            gates: self.gate_specs(),
+            room: self.world_box.room(),
+            distractors: Vec::new(),
+        }
+    }
+
+    /// Total number of gates to pass for all laps.
+    pub fn gates_to_pass(&self) -> usize {
+        self.gates.len() * self.laps as usize
+    }
+}
