@@ -151,3 +151,112 @@ pub fn line_panels(
         .map_err(|e| anyhow!("writing {}: {e}", path.display()))?;
     Ok(())
 }
+
+/// A gate to draw in [`trajectories_png`].
+#[derive(Clone, Copy, Debug)]
+pub struct GateDraw {
+    /// Centre (m).
+    pub center: [f32; 3],
+    /// Traversal direction (unit).
+    pub axis: [f32; 3],
+    /// Half of the outer side of the frame (m).
+    pub half_width: f32,
+}
+
+/// Writes a top view (x–y) and a side view (x–z) of trajectories with the
+/// gates (blue bars, gate index beside) to a PNG; equal axis scales.
+pub fn trajectories_png(
+    path: impl AsRef<std::path::Path>,
+    title: &str,
+    gates: &[GateDraw],
+    trajectories: &[Vec<[f32; 3]>],
+    bounds_min: [f32; 3],
+    bounds_max: [f32; 3],
+) -> Result<()> {
+    ensure_font()?;
+    let path = path.as_ref();
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let (w, h_top, h_side) = (1000u32, 700u32, 330u32);
+    let root = BitMapBackend::new(path, (w, h_top + h_side)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let (top, side) = root.split_vertically(h_top);
+    let views: [(
+        &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+        usize,
+        usize,
+        String,
+    ); 2] = [
+        (&top, 0, 1, format!("{title}: top view (x–y, m)")),
+        (&side, 0, 2, "side view (x–z, m)".to_string()),
+    ];
+    for (area, a, b, caption) in views {
+        let (lo_a, hi_a) = (bounds_min[a] as f64, bounds_max[a] as f64);
+        let (lo_b, hi_b) = (bounds_min[b] as f64, bounds_max[b] as f64);
+        let mut chart = ChartBuilder::on(area)
+            .caption(caption, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(40)
+            .build_cartesian_2d(lo_a..hi_a, lo_b..hi_b)
+            .map_err(|e| anyhow!("{e}"))?;
+        chart.configure_mesh().draw().map_err(|e| anyhow!("{e}"))?;
+        for (k, t) in trajectories.iter().enumerate() {
+            let c = COLORS[k % COLORS.len()].mix(0.7);
+            chart
+                .draw_series(LineSeries::new(
+                    t.iter().map(|p| (p[a] as f64, p[b] as f64)),
+                    c.stroke_width(1),
+                ))
+                .map_err(|e| anyhow!("{e}"))?;
+        }
+        for (i, g) in gates.iter().enumerate() {
+            // The frame's extent across the view: perpendicular to the axis
+            // in the top view, vertical in the side view.
+            let c = g.center;
+            let outline: Vec<(f64, f64)> = if b == 1 {
+                let (nx, ny) = (-g.axis[1], g.axis[0]);
+                vec![
+                    (
+                        (c[0] - g.half_width * nx) as f64,
+                        (c[1] - g.half_width * ny) as f64,
+                    ),
+                    (
+                        (c[0] + g.half_width * nx) as f64,
+                        (c[1] + g.half_width * ny) as f64,
+                    ),
+                ]
+            } else {
+                // Seen from the side an upright gate is a rectangle as wide
+                // as its extent along x.
+                let dx = (g.half_width * g.axis[1].abs()).max(0.05) as f64;
+                let (x, z, hw) = (c[0] as f64, c[2] as f64, g.half_width as f64);
+                vec![
+                    (x - dx, z - hw),
+                    (x + dx, z - hw),
+                    (x + dx, z + hw),
+                    (x - dx, z + hw),
+                    (x - dx, z - hw),
+                ]
+            };
+            let width = if b == 1 { 4 } else { 2 };
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    outline,
+                    RGBColor(20, 50, 200).stroke_width(width),
+                )))
+                .map_err(|e| anyhow!("{e}"))?;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!("{i}"),
+                    (c[a] as f64 + 0.3, c[b] as f64 + 0.3),
+                    ("sans-serif", 16),
+                )))
+                .map_err(|e| anyhow!("{e}"))?;
+        }
+    }
+    root.present()
+        .map_err(|e| anyhow!("writing {}: {e}", path.display()))?;
+    Ok(())
+}

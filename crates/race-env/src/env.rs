@@ -617,7 +617,7 @@ impl Shared {
                 Crossing::Passed => {
                     e.passed += 1;
                     terms.gate = cfg.reward.gate;
-                    if e.passed % n == 0 {
+                    if e.passed.is_multiple_of(n) {
                         e.lap_times.push(e.time_s);
                     }
                     if e.passed >= cfg.track.gates_to_pass() {

@@ -1,0 +1,69 @@
+//! Tracks: the built-ins survive a TOML round trip, the files shipped in
+//! `configs/tracks/` are exactly the built-ins, and every bad-track case
+//! (fewer than two gates, non-finite numbers, a gate outside the world box,
+//! a start touching a gate frame, zero laps) is a typed error naming the
+//! field.
+
+use race_env::{RaceError, Track};
+
+#[test]
+fn built_ins_round_trip_and_match_the_shipped_files() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tracks");
+    for name in Track::BUILT_IN {
+        let t = Track::built_in(name).unwrap();
+        t.validate().unwrap();
+        let back = Track::from_toml_str(&t.to_toml_string().unwrap()).unwrap();
+        assert_eq!(t, back, "{name}");
+        let file = Track::from_toml_file(dir.join(format!("{name}.toml"))).unwrap();
+        assert_eq!(
+            file, t,
+            "{name}: configs/tracks/{name}.toml differs from the built-in"
+        );
+    }
+}
+
+fn field_of(e: RaceError) -> String {
+    match e {
+        RaceError::InvalidTrack { field, .. } => field,
+        other => panic!("expected InvalidTrack, got {other}"),
+    }
+}
+
+#[test]
+fn bad_tracks_are_rejected_with_the_field_named() {
+    let mut t = Track::circle();
+    t.gates.truncate(1);
+    assert_eq!(field_of(t.validate().unwrap_err()), "gates");
+
+    let mut t = Track::circle();
+    t.gates[2].position_m[1] = f32::NAN;
+    assert_eq!(field_of(t.validate().unwrap_err()), "gates[2]");
+
+    let mut t = Track::splits();
+    t.gates[4].position_m[2] = 0.5; // frame below the floor
+    assert_eq!(field_of(t.validate().unwrap_err()), "gates[4]");
+
+    let mut t = Track::figure8();
+    t.gates[0].position_m[0] = 40.0;
+    assert_eq!(field_of(t.validate().unwrap_err()), "gates[0]");
+
+    let mut t = Track::circle();
+    let g = t.gates[1].position_m;
+    t.start.position_m = [g[0], g[1], g[2] + 0.87]; // on the top bar
+    assert_eq!(field_of(t.validate().unwrap_err()), "start");
+
+    let mut t = Track::circle();
+    t.laps = 0;
+    assert_eq!(field_of(t.validate().unwrap_err()), "laps");
+
+    let e =
+        Track::from_toml_str("name = \"x\"\ngates = []\n[start]\nposition_m = [0.0, 0.0, 1.0]\n")
+            .unwrap_err();
+    assert!(matches!(e, RaceError::InvalidTrack { .. }), "{e}");
+    let e = Track::from_toml_str("this is not toml").unwrap_err();
+    assert!(matches!(e, RaceError::Toml { .. }));
+    assert!(matches!(
+        Track::built_in("monaco"),
+        Err(RaceError::UnknownTrack { .. })
+    ));
+}
