@@ -8,11 +8,11 @@
 //! `results/render_track-<track>.png`: a grid of 24 views (64×64, shown 3×).
 //! Then writes `results/render_disturbances-<track>.png`: one view clean
 //! and under the paper's test-time disturbances (hue +0.5, brightness 0.5,
-//! 60 blue boxes, 60 random objects). Until `race-env` lands the only
-//! track is the built-in demo layout `circle` (six gates on a 6 m circle).
-//! Takes about a second after the build.
+//! 60 blue boxes, 60 random objects). `--track` takes a built-in name
+//! (`circle`, `figure8`, `splits`) or a track TOML file. Takes about a
+//! second after the build.
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use gate_render::{
     DistractorConfig, ImageBatch, Pose, RenderSettings, Renderer, RendererConfig, Scene,
 };
@@ -23,10 +23,9 @@ fn main() -> Result<()> {
     let flags = Flags::parse(&["track", "out"])?;
     let track = flags.get("track").unwrap_or("circle");
     let out = std::path::PathBuf::from(flags.get("out").unwrap_or("results"));
-    let scene = match track {
-        "circle" => Scene::demo_circle(),
-        other => bail!("unknown track `{other}` (available until race-env lands: circle)"),
-    };
+    let track_def = race_env::Track::load(track)?;
+    let track = track_def.name.as_str();
+    let scene: Scene = track_def.scene();
     let mut renderer = Renderer::new(RendererConfig::default())?;
     let info = renderer.adapter_info();
     println!(
