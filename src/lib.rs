@@ -8,6 +8,13 @@
 //! `ppo`.
 
 pub mod cli;
+
+/// The global allocator for the examples. candle allocates a fresh buffer
+/// for every tensor op; with glibc's malloc, large buffers are mmapped and
+/// unmapped each time, and the resulting TLB shootdowns cost 3× in PPO
+/// update throughput on this 2-core machine. mimalloc reuses them.
+pub type ExampleAllocator = mimalloc::MiMalloc;
+pub mod manifest;
 pub mod plot;
 
 pub use quad_dynamics;

@@ -1,0 +1,9 @@
+#![doc = include_str!("../README.md")]
+
+pub mod error;
+pub mod mlp;
+pub mod normalizer;
+
+pub use error::{PolicyError, Result};
+pub use mlp::{Activation, ActorCriticOutput, MlpActorCritic, MlpConfig};
+pub use normalizer::RunningNorm;

@@ -1,0 +1,403 @@
+//! The teacher: an MLP actor-critic with a Gaussian policy head.
+//!
+//! ```text
+//! x̂ = clip((x − μ)/σ, ±10)                  running observation normalisation
+//! ē = φ(W_k … φ(W_1 x̂))                      actor trunk; ē is the teacher latent
+//! a ~ N(W_μ ē, diag(exp(2·log_std)))          log_std state-independent, learned
+//! V = w_vᵀ φ(U_k … φ(U_1 x̂))                 separate critic trunk
+//! ```
+//!
+//! Shapes: observations `[B, obs_dim]`, mean `[B, action_dim]`, value `[B]`,
+//! latent `[B, hidden.last()]`. Tensor names (stable in checkpoints):
+//! `actor.{i}.weight|bias`, `actor.mean.weight|bias`, `log_std`,
+//! `critic.{i}.weight|bias`, `critic.value.weight|bias`, and
+//! `obs_norm.mean|var|count`.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::{Linear, Module, VarBuilder, VarMap};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{PolicyError, Result};
+use crate::normalizer::RunningNorm;
+
+/// Hidden-layer activation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Activation {
+    /// max(0, x) (default: cheap on CPU).
+    #[default]
+    Relu,
+    /// x for x > 0, 0.01·x otherwise.
+    LeakyRelu,
+    /// tanh (slow in candle's CPU backend).
+    Tanh,
+}
+
+impl Activation {
+    fn apply(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        match self {
+            Activation::Relu => x.relu(),
+            Activation::LeakyRelu => candle_nn::ops::leaky_relu(x, 0.01),
+            Activation::Tanh => x.tanh(),
+        }
+    }
+}
+
+/// Configuration of [`MlpActorCritic`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MlpConfig {
+    /// Observation size (default: the teacher observation, 43).
+    pub obs_dim: usize,
+    /// Action size (default: 4).
+    pub action_dim: usize,
+    /// Hidden sizes of both trunks (default: [128, 128]).
+    pub hidden: Vec<usize>,
+    /// Activation (default: ReLU).
+    pub activation: Activation,
+    /// Initial log standard deviation of the policy (default: −0.5).
+    pub init_log_std: f32,
+}
+
+impl Default for MlpConfig {
+    fn default() -> Self {
+        Self {
+            obs_dim: race_env::TEACHER_OBS_DIM,
+            action_dim: race_env::ACTION_DIM,
+            hidden: vec![128, 128],
+            activation: Activation::Relu,
+            init_log_std: -0.5,
+        }
+    }
+}
+
+/// What one forward pass gives.
+#[derive(Clone, Debug)]
+pub struct ActorCriticOutput {
+    /// Policy mean `[B, action_dim]`.
+    pub mean: Tensor,
+    /// Value `[B]`.
+    pub value: Tensor,
+    /// The actor's last hidden layer `[B, hidden.last()]` (teacher latent ē).
+    pub latent: Tensor,
+}
+
+/// The MLP actor-critic (see the module docs).
+pub struct MlpActorCritic {
+    cfg: MlpConfig,
+    varmap: VarMap,
+    actor: Vec<Linear>,
+    mean_head: Linear,
+    critic: Vec<Linear>,
+    value_head: Linear,
+    log_std: Var,
+    /// Running observation statistics, part of the model.
+    pub norm: RunningNorm,
+    device: Device,
+}
+
+impl std::fmt::Debug for MlpActorCritic {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MlpActorCritic")
+            .field("cfg", &self.cfg)
+            .finish_non_exhaustive()
+    }
+}
+
+fn trunk(vb: &VarBuilder, prefix: &str, input: usize, hidden: &[usize]) -> Result<Vec<Linear>> {
+    let mut layers = Vec::new();
+    let mut d = input;
+    for (i, &h) in hidden.iter().enumerate() {
+        layers.push(candle_nn::linear(d, h, vb.pp(format!("{prefix}.{i}")))?);
+        d = h;
+    }
+    Ok(layers)
+}
+
+impl MlpActorCritic {
+    /// A freshly initialised model on the CPU.
+    pub fn new(cfg: MlpConfig) -> Result<Self> {
+        if cfg.obs_dim == 0
+            || cfg.action_dim == 0
+            || cfg.hidden.is_empty()
+            || cfg.hidden.contains(&0)
+        {
+            return Err(PolicyError::Config(format!(
+                "obs_dim, action_dim and every hidden size must be positive, got {cfg:?}"
+            )));
+        }
+        let device = Device::Cpu;
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
+        let last = *cfg.hidden.last().unwrap_or(&1);
+        let actor = trunk(&vb, "actor", cfg.obs_dim, &cfg.hidden)?;
+        // A small initial mean head keeps the first actions near the centre.
+        let mean_head = {
+            let w = vb.get_with_hints(
+                (cfg.action_dim, last),
+                "actor.mean.weight",
+                candle_nn::Init::Randn {
+                    mean: 0.0,
+                    stdev: 0.01,
+                },
+            )?;
+            let b = vb.get_with_hints(
+                cfg.action_dim,
+                "actor.mean.bias",
+                candle_nn::Init::Const(0.0),
+            )?;
+            Linear::new(w, Some(b))
+        };
+        let critic = trunk(&vb, "critic", cfg.obs_dim, &cfg.hidden)?;
+        let value_head = candle_nn::linear(last, 1, vb.pp("critic.value"))?;
+        let log_std_t = vb.get_with_hints(
+            cfg.action_dim,
+            "log_std",
+            candle_nn::Init::Const(cfg.init_log_std as f64),
+        )?;
+        let log_std = varmap
+            .data()
+            .lock()
+            .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?
+            .get("log_std")
+            .cloned()
+            .ok_or_else(|| PolicyError::Config("log_std missing".into()))?;
+        drop(log_std_t);
+        let norm = RunningNorm::new(cfg.obs_dim);
+        Ok(Self {
+            cfg,
+            varmap,
+            actor,
+            mean_head,
+            critic,
+            value_head,
+            log_std,
+            norm,
+            device,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MlpConfig {
+        &self.cfg
+    }
+
+    /// The device (CPU).
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// All trainable variables (for an optimiser).
+    pub fn vars(&self) -> Vec<Var> {
+        self.varmap.all_vars()
+    }
+
+    /// The learned log standard deviation `[action_dim]`.
+    pub fn log_std(&self) -> &Tensor {
+        self.log_std.as_tensor()
+    }
+
+    /// Size of the teacher latent ē.
+    pub fn latent_dim(&self) -> usize {
+        *self.cfg.hidden.last().unwrap_or(&0)
+    }
+
+    /// Normalises a flat batch of raw observations into a `[B, obs_dim]`
+    /// tensor (statistics are not updated).
+    pub fn normalized_input(&self, obs: &[f32]) -> Result<Tensor> {
+        let d = self.cfg.obs_dim;
+        if obs.is_empty() || !obs.len().is_multiple_of(d) {
+            return Err(PolicyError::Shape {
+                what: "observations".into(),
+                expected: format!("a multiple of {d} floats"),
+                got: format!("{}", obs.len()),
+            });
+        }
+        let x = self.norm.normalize(obs);
+        Ok(Tensor::from_vec(x, (obs.len() / d, d), &self.device)?)
+    }
+
+    /// Forward pass on normalised inputs `[B, obs_dim]`.
+    pub fn forward(&self, x: &Tensor) -> Result<ActorCriticOutput> {
+        let act = self.cfg.activation;
+        let mut h = x.clone();
+        for l in &self.actor {
+            h = act.apply(&l.forward(&h)?)?;
+        }
+        let mean = self.mean_head.forward(&h)?;
+        let mut v = x.clone();
+        for l in &self.critic {
+            v = act.apply(&l.forward(&v)?)?;
+        }
+        let value = self.value_head.forward(&v)?.squeeze(1)?;
+        Ok(ActorCriticOutput {
+            mean,
+            value,
+            latent: h,
+        })
+    }
+
+    /// Gaussian log-density of `actions` `[B, A]` under `mean` `[B, A]`
+    /// and the model's log-std, summed over action dimensions: `[B]`.
+    pub fn log_prob(&self, mean: &Tensor, actions: &Tensor) -> Result<Tensor> {
+        let log_std = self.log_std.as_tensor().unsqueeze(0)?;
+        let inv_var = (log_std.clone() * -2.0)?.exp()?;
+        let z2 = (actions - mean)?.sqr()?.broadcast_mul(&inv_var)?;
+        let per_dim =
+            ((z2 * -0.5)?.broadcast_sub(&log_std)? - 0.5 * (2.0 * std::f64::consts::PI).ln())?;
+        Ok(per_dim.sum(1)?)
+    }
+
+    /// Entropy of the Gaussian policy (scalar; state-independent).
+    pub fn entropy(&self) -> Result<Tensor> {
+        let a = self.cfg.action_dim as f64;
+        Ok((self.log_std.as_tensor().sum_all()?
+            + a * 0.5 * (1.0 + (2.0 * std::f64::consts::PI).ln()))?)
+    }
+
+    /// Deterministic actions (the mean, clipped to [−1, 1]) for raw
+    /// observations; writes `[B × action_dim]`.
+    pub fn act_deterministic(&self, obs: &[f32], actions: &mut [f32]) -> Result<()> {
+        let x = self.normalized_input(obs)?;
+        let out = self.forward(&x)?;
+        let m: Vec<f32> = out.mean.flatten_all()?.to_vec1()?;
+        if actions.len() != m.len() {
+            return Err(PolicyError::Shape {
+                what: "actions".into(),
+                expected: format!("{}", m.len()),
+                got: format!("{}", actions.len()),
+            });
+        }
+        for (a, v) in actions.iter_mut().zip(m) {
+            *a = v.clamp(-1.0, 1.0);
+        }
+        Ok(())
+    }
+
+    /// Saves weights and normalisation to `path` (safetensors) and the
+    /// configuration beside it (`path` with extension `json`).
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        let path = path.as_ref();
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| PolicyError::Io {
+                path: dir.display().to_string(),
+                message: e.to_string(),
+            })?;
+        }
+        let mut tensors: HashMap<String, Tensor> = HashMap::new();
+        for (name, var) in self
+            .varmap
+            .data()
+            .lock()
+            .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?
+            .iter()
+        {
+            tensors.insert(name.clone(), var.as_tensor().clone());
+        }
+        for (name, t) in self.norm.to_tensors(&self.device)? {
+            tensors.insert(name, t);
+        }
+        candle_core::safetensors::save(&tensors, path)?;
+        let json = serde_json::to_string_pretty(&self.cfg)
+            .map_err(|e| PolicyError::Config(e.to_string()))?;
+        let cfg_path = path.with_extension("json");
+        std::fs::write(&cfg_path, json).map_err(|e| PolicyError::Io {
+            path: cfg_path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Ok(())
+    }
+
+    /// Loads a model saved by [`MlpActorCritic::save`]. A missing tensor or
+    /// one whose shape disagrees with the JSON config is a typed error
+    /// naming the tensor.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let cfg_path = path.with_extension("json");
+        let text = std::fs::read_to_string(&cfg_path).map_err(|e| PolicyError::Io {
+            path: cfg_path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let cfg: MlpConfig = serde_json::from_str(&text)
+            .map_err(|e| PolicyError::Config(format!("{}: {e}", cfg_path.display())))?;
+        Self::load_with_config(path, cfg)
+    }
+
+    /// Loads weights from `path` into a model built from `cfg`.
+    pub fn load_with_config(path: impl AsRef<Path>, cfg: MlpConfig) -> Result<Self> {
+        let path = path.as_ref();
+        let mut model = Self::new(cfg)?;
+        let tensors =
+            candle_core::safetensors::load(path, &model.device).map_err(|e| PolicyError::Io {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            })?;
+        {
+            let data = model
+                .varmap
+                .data()
+                .lock()
+                .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?;
+            for (name, var) in data.iter() {
+                let t = tensors
+                    .get(name)
+                    .ok_or_else(|| PolicyError::MissingTensor {
+                        name: name.clone(),
+                        path: path.display().to_string(),
+                    })?;
+                if t.dims() != var.dims() {
+                    return Err(PolicyError::TensorShape {
+                        name: name.clone(),
+                        expected: var.dims().to_vec(),
+                        got: t.dims().to_vec(),
+                    });
+                }
+                var.set(&t.to_dtype(DType::F32)?)?;
+            }
+        }
+        model.norm = RunningNorm::from_tensors(&tensors, model.cfg.obs_dim, path)?;
+        Ok(model)
+    }
+}
+
+/// The teacher as a [`race_env::Policy`]: deterministic mean actions from
+/// the teacher observation.
+impl race_env::Policy for MlpActorCritic {
+    fn name(&self) -> String {
+        "teacher".into()
+    }
+
+    fn act(
+        &mut self,
+        input: &race_env::PolicyInput<'_>,
+        actions: &mut [f32],
+    ) -> race_env::Result<()> {
+        self.act_deterministic(input.teacher_obs, actions)
+            .map_err(|e| race_env::RaceError::Policy {
+                policy: "teacher".into(),
+                message: e.to_string(),
+            })
+    }
+}
+
+/// A shared reference flies too (deterministic mean actions), so a model
+/// held by a trainer can be evaluated without moving it.
+impl race_env::Policy for &MlpActorCritic {
+    fn name(&self) -> String {
+        "teacher".into()
+    }
+
+    fn act(
+        &mut self,
+        input: &race_env::PolicyInput<'_>,
+        actions: &mut [f32],
+    ) -> race_env::Result<()> {
+        self.act_deterministic(input.teacher_obs, actions)
+            .map_err(|e| race_env::RaceError::Policy {
+                policy: "teacher".into(),
+                message: e.to_string(),
+            })
+    }
+}

@@ -1,0 +1,94 @@
+//! Checkpoints: save/load round-trips weights and observation statistics
+//! exactly (identical actions and latents); a checkpoint whose shapes do
+//! not match the configuration is a typed error naming the tensor; the
+//! Gaussian log-density and entropy match their closed forms.
+
+use policy_tcn::{MlpActorCritic, MlpConfig, PolicyError};
+
+#[test]
+fn save_load_round_trip_gives_identical_outputs() {
+    let mut m = MlpActorCritic::new(MlpConfig::default()).unwrap();
+    let obs: Vec<f32> = (0..3 * 43).map(|i| (i as f32 * 0.37).sin() * 3.0).collect();
+    m.norm.update(&obs);
+    let dir = std::env::temp_dir().join(format!("policy_tcn_ckpt_{}", std::process::id()));
+    let path = dir.join("teacher.safetensors");
+    m.save(&path).unwrap();
+    let back = MlpActorCritic::load(&path).unwrap();
+    let (mut a, mut b) = (vec![0.0; 12], vec![0.0; 12]);
+    m.act_deterministic(&obs, &mut a).unwrap();
+    back.act_deterministic(&obs, &mut b).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(m.norm, back.norm);
+    let la: Vec<f32> = m
+        .forward(&m.normalized_input(&obs).unwrap())
+        .unwrap()
+        .latent
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let lb: Vec<f32> = back
+        .forward(&back.normalized_input(&obs).unwrap())
+        .unwrap()
+        .latent
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    assert_eq!(la, lb);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn mismatched_checkpoint_names_the_tensor() {
+    let m = MlpActorCritic::new(MlpConfig {
+        hidden: vec![64, 64],
+        ..Default::default()
+    })
+    .unwrap();
+    let dir = std::env::temp_dir().join(format!("policy_tcn_bad_{}", std::process::id()));
+    let path = dir.join("small.safetensors");
+    m.save(&path).unwrap();
+    let err = MlpActorCritic::load_with_config(&path, MlpConfig::default()).unwrap_err();
+    match &err {
+        PolicyError::TensorShape {
+            name,
+            expected,
+            got,
+        } => {
+            assert!(
+                name.starts_with("actor.") || name.starts_with("critic."),
+                "{name}"
+            );
+            assert_ne!(expected, got);
+        }
+        other => panic!("expected TensorShape, got {other}"),
+    }
+    assert!(err.to_string().contains("shape"));
+    let err = MlpActorCritic::load(dir.join("missing.safetensors")).unwrap_err();
+    assert!(matches!(err, PolicyError::Io { .. }), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn log_prob_and_entropy_match_the_closed_form() {
+    let m = MlpActorCritic::new(MlpConfig {
+        obs_dim: 2,
+        action_dim: 2,
+        hidden: vec![8],
+        init_log_std: -0.5,
+        ..Default::default()
+    })
+    .unwrap();
+    let dev = m.device();
+    let mean = candle_core::Tensor::new(&[[0.0f32, 1.0]], dev).unwrap();
+    let a = candle_core::Tensor::new(&[[0.5f32, 0.0]], dev).unwrap();
+    let lp: Vec<f32> = m.log_prob(&mean, &a).unwrap().to_vec1().unwrap();
+    // σ = e^{−0.5}: log N = Σ −½((a−μ)/σ)² − log σ − ½ log 2π.
+    let s2 = (-1.0f32).exp();
+    let expected = -0.5 * (0.25 / s2 + 1.0 / s2) + 2.0 * 0.5 - (2.0 * std::f32::consts::PI).ln();
+    assert!((lp[0] - expected).abs() < 1e-5, "{} vs {expected}", lp[0]);
+    let h: f32 = m.entropy().unwrap().to_scalar().unwrap();
+    let expected_h = 2.0 * (-0.5 + 0.5 * (1.0 + (2.0 * std::f32::consts::PI).ln()));
+    assert!((h - expected_h).abs() < 1e-5);
+}

@@ -1,0 +1,127 @@
+//! PPO learns a tiny task defined here: a 1-D point mass (x, v) pushed by
+//! the action (force in [−1, 1]) must reach x = 1 from x = 0 and stay; the
+//! reward is −|x − 1| per step. A random policy earns about −1 per step;
+//! a trained one far more. Seeded, a few seconds on two cores.
+
+use policy_tcn::{MlpActorCritic, MlpConfig};
+use ppo::{Control, Ppo, PpoConfig};
+use race_env::{EpisodeEnd, EpisodeStats, RewardTerms, StepBuffers, VecEnv};
+
+struct PointMass {
+    x: Vec<f32>,
+    v: Vec<f32>,
+    t: Vec<u32>,
+    ret: Vec<f32>,
+}
+
+impl PointMass {
+    fn new(n: usize) -> Self {
+        Self {
+            x: vec![0.0; n],
+            v: vec![0.0; n],
+            t: vec![0; n],
+            ret: vec![0.0; n],
+        }
+    }
+}
+
+impl VecEnv for PointMass {
+    fn num_envs(&self) -> usize {
+        self.x.len()
+    }
+    fn obs_dim(&self) -> usize {
+        2
+    }
+    fn action_dim(&self) -> usize {
+        1
+    }
+    fn reset(&mut self, obs: &mut [f32]) -> race_env::Result<()> {
+        for i in 0..self.x.len() {
+            self.x[i] = 0.0;
+            self.v[i] = 0.0;
+            self.t[i] = 0;
+            obs[2 * i] = 0.0;
+            obs[2 * i + 1] = 0.0;
+        }
+        Ok(())
+    }
+    fn step(&mut self, actions: &[f32], out: &mut StepBuffers) -> race_env::Result<()> {
+        out.episodes.clear();
+        for i in 0..self.x.len() {
+            let a = actions[i].clamp(-1.0, 1.0);
+            self.v[i] = 0.9 * self.v[i] + 0.1 * a;
+            self.x[i] += 0.1 * self.v[i] * 5.0;
+            self.t[i] += 1;
+            let r = -(self.x[i] - 1.0).abs();
+            self.ret[i] += r;
+            out.rewards[i] = r;
+            out.terminated[i] = false;
+            out.truncated[i] = self.t[i] >= 50;
+            if out.truncated[i] {
+                out.final_obs[2 * i] = self.x[i];
+                out.final_obs[2 * i + 1] = self.v[i];
+                out.episodes.push(EpisodeStats {
+                    env: i,
+                    end: EpisodeEnd::TimeLimit,
+                    ret: self.ret[i],
+                    terms: RewardTerms::default(),
+                    length: 50,
+                    time_s: 5.0,
+                    gates_passed: 0,
+                    target_gate: 0,
+                    lap_times_s: vec![],
+                    gate_in_view_fraction: 0.0,
+                });
+                self.x[i] = 0.0;
+                self.v[i] = 0.0;
+                self.t[i] = 0;
+                self.ret[i] = 0.0;
+            }
+            out.obs[2 * i] = self.x[i];
+            out.obs[2 * i + 1] = self.v[i];
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn ppo_raises_the_return_on_a_point_mass() {
+    let mut env = PointMass::new(32);
+    let model = MlpActorCritic::new(MlpConfig {
+        obs_dim: 2,
+        action_dim: 1,
+        hidden: vec![32, 32],
+        ..Default::default()
+    })
+    .unwrap();
+    let cfg = PpoConfig {
+        rollout_steps: 50,
+        minibatch: 400,
+        epochs: 8,
+        lr: 3e-3,
+        target_kl: None,
+        ..Default::default()
+    };
+    let mut ppo = Ppo::new(model, cfg, 7).unwrap();
+    let logs = ppo
+        .train(&mut env, 32 * 50 * 30, None, |_, _| Ok(Control::Continue))
+        .unwrap();
+    let first = logs[0].mean_return;
+    let last = logs
+        .iter()
+        .rev()
+        .take(3)
+        .map(|l| l.mean_return)
+        .sum::<f32>()
+        / 3.0;
+    eprintln!("return {first:.2} -> {last:.2}");
+    assert!(first < -30.0, "random start should be poor: {first}");
+    assert!(
+        last > first + 15.0,
+        "return did not rise enough: {first} -> {last}"
+    );
+    assert!(
+        logs.iter()
+            .all(|l| l.policy_loss.is_finite() && l.value_loss.is_finite())
+    );
+}

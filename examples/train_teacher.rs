@@ -1,0 +1,177 @@
+//! Train the state-based teacher with PPO on one track.
+//!
+//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception]`
+//!
+//! Trains `policy_tcn::MlpActorCritic` (43 → 128 → 128 → 4, ReLU) with the
+//! progress + perception-aware reward (the paper's teacher; `--no-perception`
+//! for the ablation), starting half of the episodes spread along the track.
+//! Every `--eval-every` iterations (default 10) it runs the evaluation
+//! protocol (10 episodes, ±0.1 m start jitter) and keeps the best checkpoint
+//! (success first, then lap time) in `models/teacher-<track>.safetensors`
+//! (`-noperc` suffix for the ablation) with its JSON config and a manifest
+//! `…-manifest.json` (command, seed, git revision, steps, wall time,
+//! evaluation report). Per-iteration metrics go to
+//! `results/train_teacher-<track>.csv`. On this 2-core machine one million
+//! env steps take about a minute.
+
+use std::time::Instant;
+
+#[global_allocator]
+static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+
+use anyhow::Result;
+use indicatif::{ProgressBar, ProgressStyle};
+use policy_tcn::{MlpActorCritic, MlpConfig};
+use ppo::{Control, Ppo, PpoConfig};
+use race_env::{BaselinePolicy, EnvConfig, EvalConfig, EvalReport, RaceVecEnv, Track, evaluate};
+use serde::Serialize;
+use vision_racing::cli::Flags;
+use vision_racing::manifest::{command_line, git_revision, write_json};
+
+#[derive(Serialize)]
+struct Manifest {
+    command: String,
+    seed: u64,
+    git_revision: String,
+    track: String,
+    perception_reward: bool,
+    env_steps: u64,
+    best_at_env_steps: u64,
+    wall_time_s: f64,
+    ppo: PpoConfig,
+    model: MlpConfig,
+    env: EnvConfig,
+    evaluation: EvalReport,
+    baseline_lap_time_s: Option<f64>,
+}
+
+fn better(a: &EvalReport, b: Option<&EvalReport>) -> bool {
+    let Some(b) = b else { return true };
+    if a.successes != b.successes {
+        return a.successes > b.successes;
+    }
+    a.lap_time_mean_s.unwrap_or(f64::INFINITY) < b.lap_time_mean_s.unwrap_or(f64::INFINITY)
+}
+
+fn main() -> Result<()> {
+    let flags = Flags::parse(&[
+        "track",
+        "steps",
+        "seed",
+        "envs",
+        "eval-every",
+        "no-perception",
+        "out",
+    ])?;
+    let track = Track::load(flags.get("track").unwrap_or("circle"))?;
+    let steps: u64 = flags.parse_or("steps", 20_000_000)?;
+    let seed: u64 = flags.parse_or("seed", 0)?;
+    let n_envs: usize = flags.parse_or("envs", 128)?;
+    let eval_every: usize = flags.parse_or("eval-every", 10)?;
+    let perception = !flags.has("no-perception");
+    let suffix = if perception { "" } else { "-noperc" };
+    let out = flags
+        .get("out")
+        .map(String::from)
+        .unwrap_or(format!("models/teacher-{}{suffix}.safetensors", track.name));
+    let manifest_path = out.replace(".safetensors", "-manifest.json");
+
+    let mut env_cfg = EnvConfig::for_track(track.clone());
+    env_cfg.init.along_track_prob = 0.5;
+    env_cfg.max_episode_s = 20.0;
+    if !perception {
+        env_cfg.reward.perception = 0.0;
+    }
+    let mut env = RaceVecEnv::new(env_cfg.clone(), n_envs, seed)?;
+    let model_cfg = MlpConfig::default();
+    let model = MlpActorCritic::new(model_cfg.clone())?;
+    let ppo_cfg = PpoConfig {
+        rollout_steps: 64,
+        minibatch: 2048,
+        ..Default::default()
+    };
+    let mut ppo = Ppo::new(model, ppo_cfg, seed)?;
+
+    let mut eval_cfg = EvalConfig::for_track(track.clone());
+    eval_cfg.env.reward = env_cfg.reward;
+    eval_cfg.seed = seed + 1000;
+    let mut baseline = BaselinePolicy::new(&track, &eval_cfg.env.airframe, Default::default())?;
+    let baseline_lap = evaluate(&mut baseline, &eval_cfg)?.lap_time_mean_s;
+    println!(
+        "track {}: baseline lap {:?} s; training {steps} steps on {n_envs} envs (perception reward {perception})",
+        track.name, baseline_lap
+    );
+
+    std::fs::create_dir_all("results")?;
+    let csv_path = format!("results/train_teacher-{}{suffix}.csv", track.name);
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path)?);
+    let bar = ProgressBar::new(steps);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps {msg}")?
+            .progress_chars("=> "),
+    );
+    let t0 = Instant::now();
+    let mut best: Option<EvalReport> = None;
+    let mut best_steps = 0u64;
+    let mut last_steps = 0u64;
+    ppo.train(&mut env, steps, Some(&mut csv), |log, model| {
+        bar.set_position(log.env_steps);
+        last_steps = log.env_steps;
+        let mut msg = format!(
+            "ret {:.1} succ {:.2} lap {:.2} kl {:.3} {:.0} sps",
+            log.mean_return, log.success_rate, log.lap_time_s, log.approx_kl, log.env_steps_per_s
+        );
+        if (log.iteration + 1) % eval_every == 0 {
+            let mut policy = model;
+            let report = evaluate(&mut policy, &eval_cfg).map_err(ppo::PpoError::Env)?;
+            msg += &format!(
+                " | eval {}/10 lap {:?}",
+                report.successes,
+                report.lap_time_mean_s.map(|l| (l * 100.0).round() / 100.0)
+            );
+            if better(&report, best.as_ref()) {
+                model.save(&out).map_err(ppo::PpoError::Model)?;
+                best_steps = log.env_steps;
+                let manifest = Manifest {
+                    command: command_line(),
+                    seed,
+                    git_revision: git_revision(),
+                    track: track.name.clone(),
+                    perception_reward: perception,
+                    env_steps: log.env_steps,
+                    best_at_env_steps: best_steps,
+                    wall_time_s: t0.elapsed().as_secs_f64(),
+                    ppo: ppo_cfg,
+                    model: model_cfg.clone(),
+                    env: env_cfg.clone(),
+                    evaluation: report.clone(),
+                    baseline_lap_time_s: baseline_lap,
+                };
+                write_json(&manifest_path, &manifest)
+                    .map_err(|e| ppo::PpoError::Io(e.to_string()))?;
+                best = Some(report);
+            }
+            bar.println(format!("{:>9} steps: {msg}", log.env_steps));
+        }
+        bar.set_message(msg);
+        Ok(Control::Continue)
+    })?;
+    bar.finish();
+    let wall = t0.elapsed().as_secs_f64();
+    println!("trained {last_steps} steps in {wall:.0} s");
+    match best {
+        Some(r) => {
+            println!("best checkpoint at {best_steps} steps -> {out}");
+            println!("{}\n{}", EvalReport::markdown_header(), r.markdown_row());
+            if let (Some(l), Some(b)) = (r.lap_time_mean_s, baseline_lap) {
+                println!(
+                    "lap time {:.2} s vs baseline {b:.2} s ({:+.0} %)",
+                    l,
+                    100.0 * (l / b - 1.0)
+                );
+            }
+        }
+        None => println!("no evaluation ran (fewer than {eval_every} iterations)"),
+    }
+    Ok(())
+}

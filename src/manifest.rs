@@ -1,0 +1,48 @@
+//! Manifests written beside trained weights: the command, seed, git
+//! revision and measured metrics that produced them.
+
+use serde::Serialize;
+
+/// The current git revision (`git rev-parse HEAD`), with `-dirty` when the
+/// work tree has uncommitted changes; `unknown` outside a repository.
+pub fn git_revision() -> String {
+    let run = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match run(&["rev-parse", "HEAD"]) {
+        Some(rev) => {
+            let dirty = run(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
+            if dirty { format!("{rev}-dirty") } else { rev }
+        }
+        None => "unknown".into(),
+    }
+}
+
+/// The command line that started this process.
+pub fn command_line() -> String {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let exe = std::env::args().next().unwrap_or_default();
+    let name = std::path::Path::new(&exe)
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or(exe);
+    format!("cargo run --release --example {name} -- {}", args.join(" "))
+        .trim_end_matches(" -- ")
+        .to_string()
+}
+
+/// Writes `value` as pretty JSON to `path` (creating directories).
+pub fn write_json(path: impl AsRef<std::path::Path>, value: &impl Serialize) -> anyhow::Result<()> {
+    let path = path.as_ref();
+    if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d)?;
+    }
+    std::fs::write(path, serde_json::to_string_pretty(value)?)?;
+    Ok(())
+}
