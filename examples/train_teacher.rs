@@ -83,7 +83,19 @@ fn main() -> Result<()> {
         env_cfg.reward.perception = 0.0;
     }
     let mut env = RaceVecEnv::new(env_cfg.clone(), n_envs, seed)?;
-    let model_cfg = MlpConfig::default();
+    // Start from the hover action, so the untrained policy does not shoot
+    // into the ceiling (action 0 is mid-range thrust, about 2.3 g).
+    let hover = env
+        .action_mapping()
+        .to_action(quad_dynamics::GRAVITY_M_S2 as f32, [0.0; 3]);
+    // Small initial thrust noise (σ = 0.15, ≈ 3.4 m/s²): hover sits near the
+    // bottom of the thrust range, so wide noise clipped at −1 would bias
+    // the mean thrust upward and the untrained policy would climb.
+    let model_cfg = MlpConfig {
+        init_action_bias: Some(hover.to_vec()),
+        init_log_std_per_dim: Some(vec![0.15f32.ln(), 0.3f32.ln(), 0.3f32.ln(), 0.3f32.ln()]),
+        ..Default::default()
+    };
     let model = MlpActorCritic::new(model_cfg.clone())?;
     let ppo_cfg = PpoConfig {
         rollout_steps: 64,
@@ -129,6 +141,17 @@ fn main() -> Result<()> {
                 report.successes,
                 report.lap_time_mean_s.map(|l| (l * 100.0).round() / 100.0)
             );
+            let reasons: Vec<String> = report
+                .failures
+                .iter()
+                .take(3)
+                .map(|f| {
+                    format!(
+                        "{}@g{}({:.1},{:.1},{:.1})",
+                        f.reason, f.gate_index, f.position_m[0], f.position_m[1], f.position_m[2]
+                    )
+                })
+                .collect();
             if better(&report, best.as_ref()) {
                 model.save(&out).map_err(ppo::PpoError::Model)?;
                 best_steps = log.env_steps;
@@ -151,7 +174,17 @@ fn main() -> Result<()> {
                     .map_err(|e| ppo::PpoError::Io(e.to_string()))?;
                 best = Some(report);
             }
-            bar.println(format!("{:>9} steps: {msg}", log.env_steps));
+            let line = format!(
+                "{:>9} steps {:>5.0} s: {msg} {}",
+                log.env_steps,
+                t0.elapsed().as_secs_f64(),
+                reasons.join(",")
+            );
+            if bar.is_hidden() {
+                println!("{line}")
+            } else {
+                bar.println(line)
+            }
         }
         bar.set_message(msg);
         Ok(Control::Continue)

@@ -59,6 +59,12 @@ pub struct MlpConfig {
     pub activation: Activation,
     /// Initial log standard deviation of the policy (default: −0.5).
     pub init_log_std: f32,
+    /// Per-dimension initial log standard deviation, overriding
+    /// `init_log_std` (default: None).
+    pub init_log_std_per_dim: Option<Vec<f32>>,
+    /// Initial bias of the mean head, e.g. the hover action so the untrained
+    /// policy neither climbs nor falls; `None` means zeros (default: None).
+    pub init_action_bias: Option<Vec<f32>>,
 }
 
 impl Default for MlpConfig {
@@ -69,6 +75,8 @@ impl Default for MlpConfig {
             hidden: vec![128, 128],
             activation: Activation::Relu,
             init_log_std: -0.5,
+            init_log_std_per_dim: None,
+            init_action_bias: None,
         }
     }
 }
@@ -133,21 +141,48 @@ impl MlpActorCritic {
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
         let last = *cfg.hidden.last().unwrap_or(&1);
         let actor = trunk(&vb, "actor", cfg.obs_dim, &cfg.hidden)?;
-        // A small initial mean head keeps the first actions near the centre.
+        // A zero-initialised mean head makes the untrained policy output
+        // exactly its bias (e.g. the hover action) whatever the input; ReLU
+        // features of normalised observations are O(10), so even a 0.01-std
+        // head would start with random actions of order 1.
         let mean_head = {
             let w = vb.get_with_hints(
                 (cfg.action_dim, last),
                 "actor.mean.weight",
-                candle_nn::Init::Randn {
-                    mean: 0.0,
-                    stdev: 0.01,
-                },
+                candle_nn::Init::Const(0.0),
             )?;
             let b = vb.get_with_hints(
                 cfg.action_dim,
                 "actor.mean.bias",
                 candle_nn::Init::Const(0.0),
             )?;
+            let b = match &cfg.init_action_bias {
+                None => b,
+                Some(bias) if bias.len() == cfg.action_dim => {
+                    Tensor::from_slice(bias, cfg.action_dim, &device)?
+                }
+                Some(bias) => {
+                    return Err(PolicyError::Config(format!(
+                        "init_action_bias has {} values, action_dim is {}",
+                        bias.len(),
+                        cfg.action_dim
+                    )));
+                }
+            };
+            // Keep the variable and the layer on the same storage.
+            let b = {
+                let data = varmap
+                    .data()
+                    .lock()
+                    .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?;
+                let var = data
+                    .get("actor.mean.bias")
+                    .ok_or_else(|| PolicyError::Config("actor.mean.bias missing".into()))?;
+                if cfg.init_action_bias.is_some() {
+                    var.set(&b)?;
+                }
+                var.as_tensor().clone()
+            };
             Linear::new(w, Some(b))
         };
         let critic = trunk(&vb, "critic", cfg.obs_dim, &cfg.hidden)?;
@@ -165,6 +200,16 @@ impl MlpActorCritic {
             .cloned()
             .ok_or_else(|| PolicyError::Config("log_std missing".into()))?;
         drop(log_std_t);
+        if let Some(per_dim) = &cfg.init_log_std_per_dim {
+            if per_dim.len() != cfg.action_dim {
+                return Err(PolicyError::Config(format!(
+                    "init_log_std_per_dim has {} values, action_dim is {}",
+                    per_dim.len(),
+                    cfg.action_dim
+                )));
+            }
+            log_std.set(&Tensor::from_slice(per_dim, cfg.action_dim, &device)?)?;
+        }
         let norm = RunningNorm::new(cfg.obs_dim);
         Ok(Self {
             cfg,

@@ -92,3 +92,29 @@ fn log_prob_and_entropy_match_the_closed_form() {
     let expected_h = 2.0 * (-0.5 + 0.5 * (1.0 + (2.0 * std::f32::consts::PI).ln()));
     assert!((h - expected_h).abs() < 1e-5);
 }
+
+#[test]
+fn untrained_policy_outputs_its_initial_bias_and_std() {
+    // The teacher starts at the hover action so it neither climbs nor falls.
+    let bias = vec![-0.57, 0.0, 0.1, -0.2];
+    let m = MlpActorCritic::new(MlpConfig {
+        init_action_bias: Some(bias.clone()),
+        init_log_std_per_dim: Some(vec![-1.9, -1.2, -1.2, -1.2]),
+        ..Default::default()
+    })
+    .unwrap();
+    let obs: Vec<f32> = (0..2 * 43).map(|i| (i as f32 * 0.7).cos() * 5.0).collect();
+    let mut a = vec![0.0; 8];
+    m.act_deterministic(&obs, &mut a).unwrap();
+    assert_eq!(&a[..4], bias.as_slice());
+    assert_eq!(&a[4..], bias.as_slice());
+    assert_eq!(
+        m.log_std().to_vec1::<f32>().unwrap(),
+        vec![-1.9, -1.2, -1.2, -1.2]
+    );
+    let bad = MlpActorCritic::new(MlpConfig {
+        init_action_bias: Some(vec![0.0; 3]),
+        ..Default::default()
+    });
+    assert!(matches!(bad, Err(PolicyError::Config(_))));
+}

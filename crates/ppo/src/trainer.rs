@@ -147,16 +147,20 @@ pub struct IterationLog {
     pub update_samples_per_s: f32,
     /// Learning rate used.
     pub lr: f64,
+    /// How the iteration's episodes ended: counts of finished, gate
+    /// collision, floor, out of bounds, missed gate, wrong direction, time
+    /// limit, numerical.
+    pub ends: [usize; 8],
 }
 
 impl IterationLog {
     /// CSV header matching [`IterationLog::csv_row`].
-    pub const CSV_HEADER: &'static str = "iteration,env_steps,episodes,mean_return,mean_episode_len,success_rate,lap_time_s,policy_loss,value_loss,entropy,approx_kl,clip_fraction,explained_variance,env_steps_per_s,update_samples_per_s,lr";
+    pub const CSV_HEADER: &'static str = "iteration,env_steps,episodes,mean_return,mean_episode_len,success_rate,lap_time_s,policy_loss,value_loss,entropy,approx_kl,clip_fraction,explained_variance,env_steps_per_s,update_samples_per_s,lr,finished,gate_collision,floor,out_of_bounds,missed_gate,wrong_direction,time_limit,numerical";
 
     /// One CSV row.
     pub fn csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.iteration,
             self.env_steps,
             self.episodes,
@@ -172,7 +176,8 @@ impl IterationLog {
             self.explained_variance,
             self.env_steps_per_s,
             self.update_samples_per_s,
-            self.lr
+            self.lr,
+            self.ends.map(|c| c.to_string()).join(",")
         )
     }
 }
@@ -475,6 +480,23 @@ impl Ppo {
                 env_steps_per_s: (per_iter as f64 / rollout_s) as f32,
                 update_samples_per_s: (samples as f64 / update_s.max(1e-9)) as f32,
                 lr,
+                ends: {
+                    let mut c = [0usize; 8];
+                    for e in &finished {
+                        let k = match e.end {
+                            EpisodeEnd::Finished => 0,
+                            EpisodeEnd::GateCollision(_) => 1,
+                            EpisodeEnd::Floor => 2,
+                            EpisodeEnd::OutOfBounds => 3,
+                            EpisodeEnd::MissedGate => 4,
+                            EpisodeEnd::WrongDirection => 5,
+                            EpisodeEnd::TimeLimit => 6,
+                            EpisodeEnd::Numerical => 7,
+                        };
+                        c[k] += 1;
+                    }
+                    c
+                },
             };
             if let Some(w) = csv.as_deref_mut() {
                 writeln!(w, "{}", log.csv_row()).map_err(|e| PpoError::Io(e.to_string()))?;

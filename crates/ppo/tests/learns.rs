@@ -71,6 +71,7 @@ impl VecEnv for PointMass {
                     target_gate: 0,
                     lap_times_s: vec![],
                     gate_in_view_fraction: 0.0,
+                    final_position_m: [self.x[i], 0.0, 0.0],
                 });
                 self.x[i] = 0.0;
                 self.v[i] = 0.0;

@@ -34,7 +34,8 @@
 //! `progress·Δs + perception·exp(−‖p_c‖ − ‖ṗ_c‖) − body_rate·‖ω‖² −
 //! crash·[crashed] + gate·[passed]`, with `s` the projection of the
 //! position on the line from the previous gate's centre (the start, for the
-//! first gate) to the target gate's, and `p_c` the target gate's centre in
+//! first gate) to the target gate's, capped at the target gate (overshooting
+//! a gate without passing it earns nothing), and `p_c` the target gate's centre in
 //! normalised image coordinates (`r_p = 0` when it is behind the camera).
 
 use std::sync::Arc;
@@ -401,6 +402,8 @@ pub struct EpisodeStats {
     pub lap_times_s: Vec<f64>,
     /// Fraction of steps with the target gate's centre inside the image.
     pub gate_in_view_fraction: f32,
+    /// Where the drone was when the episode ended (m).
+    pub final_position_m: [f32; 3],
 }
 
 /// Buffers that [`VecEnv::step`] writes, preallocated by
@@ -519,10 +522,14 @@ impl Shared {
         (from, target)
     }
 
+    /// Projection of `p` on the current centre-line segment, capped at the
+    /// target gate: flying past (over, beside) a gate without passing it
+    /// earns no progress.
     fn progress_of(&self, passed: usize, p: Vec3) -> f32 {
         let (a, b) = self.segment(passed);
+        let len = (b - a).length();
         let d = (b - a).normalize_or_zero();
-        (p - a).dot(d)
+        (p - a).dot(d).min(len)
     }
 
     fn body_pose(q: &QuadState) -> Pose {
@@ -741,6 +748,7 @@ impl Shared {
             target_gate: e.passed % self.n_gates(),
             lap_times_s: e.lap_times.clone(),
             gate_in_view_fraction: e.in_view_steps as f32 / e.steps.max(1) as f32,
+            final_position_m: e.quad.pos_world.as_vec3().to_array(),
         }
     }
 }

@@ -70,6 +70,8 @@ pub struct Failure {
     pub gate_index: usize,
     /// When it ended (s).
     pub time_s: f64,
+    /// Where it ended (m).
+    pub position_m: [f32; 3],
 }
 
 /// The disturbance settings of an evaluation, as reported.
@@ -275,6 +277,7 @@ pub fn evaluate_with_renderer(
                 reason: s.end.reason(),
                 gate_index: s.target_gate,
                 time_s: s.time_s,
+                position_m: s.final_position_m,
             });
         }
     }
