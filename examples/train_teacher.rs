@@ -78,7 +78,7 @@ fn main() -> Result<()> {
 
     let mut env_cfg = EnvConfig::for_track(track.clone());
     env_cfg.init.along_track_prob = 0.5;
-    env_cfg.max_episode_s = 20.0;
+    env_cfg.max_episode_s = 10.0;
     if !perception {
         env_cfg.reward.perception = 0.0;
     }

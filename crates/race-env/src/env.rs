@@ -10,8 +10,8 @@
 //! | `rotation` | 9 | world-from-body rotation matrix, row-major |
 //! | `velocity` | 3 | world velocity (m/s) |
 //! | `body_rates` | 3 | body rates (rad/s) |
-//! | `next_gate` | 12 | the target gate's four opening corners minus the drone position (world frame, m) |
-//! | `gate_after` | 12 | the following gate's corners minus the target gate's corners (m) |
+//! | `next_gate` | 12 | the target gate's four opening corners minus the drone position, in the body frame (m) |
+//! | `gate_after` | 12 | the following gate's corners minus the target gate's corners, in the body frame (m) |
 //! | `prev_action` | 4 | the previous normalised action |
 //!
 //! The position used for `next_gate` is the *estimated* one: the truth plus
@@ -95,7 +95,7 @@ pub struct RewardConfig {
     /// (default: 1.0).
     pub progress: f32,
     /// Weight of the perception-aware term `exp(−‖p_c‖ − ‖ṗ_c‖)` per step;
-    /// 0 switches it off (default: 0.02).
+    /// 0 switches it off (default: 0.005; at 0.02, hovering in front of a gate and looking at it out-earned racing through it in PPO training).
     pub perception: f32,
     /// Weight of the body-rate penalty `‖ω‖²` per step (default: 0.0005).
     pub body_rate: f32,
@@ -109,7 +109,7 @@ impl Default for RewardConfig {
     fn default() -> Self {
         Self {
             progress: 1.0,
-            perception: 0.02,
+            perception: 0.005,
             body_rate: 0.0005,
             crash: 5.0,
             gate: 1.0,
@@ -709,9 +709,14 @@ impl Shared {
         let target = e.passed % n;
         let c0 = self.gates[target].opening_corners();
         let c1 = self.gates[(target + 1) % n].opening_corners();
+        // Gate vectors in the body frame: the same situation relative to the
+        // drone looks the same anywhere on the track.
+        let body_from_world = r.transpose();
         for k in 0..4 {
-            out[15 + 3 * k..18 + 3 * k].copy_from_slice(&(c0[k] - p_est).to_array());
-            out[27 + 3 * k..30 + 3 * k].copy_from_slice(&(c1[k] - c0[k]).to_array());
+            out[15 + 3 * k..18 + 3 * k]
+                .copy_from_slice(&(body_from_world * (c0[k] - p_est)).to_array());
+            out[27 + 3 * k..30 + 3 * k]
+                .copy_from_slice(&(body_from_world * (c1[k] - c0[k])).to_array());
         }
         out[39..43].copy_from_slice(&e.prev_action);
     }
