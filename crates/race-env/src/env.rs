@@ -202,7 +202,7 @@ pub struct EnvConfig {
     /// Episode time limit (s); reaching it truncates (default: 20).
     pub max_episode_s: f64,
     /// Crossing a target gate's plane this far outside its frame counts as
-    /// a miss (m); farther crossings are ignored (default: 1.5).
+    /// a miss (m); farther crossings are ignored (default: 4.0; with 1.5 m, PPO learned to overshoot a gate beside it and then hover, stuck behind it).
     pub miss_margin_m: f32,
     /// Observation written through [`VecEnv`] (default: teacher).
     pub obs_kind: ObsKind,
@@ -219,7 +219,7 @@ impl Default for EnvConfig {
             disturbances: Disturbances::default(),
             dt_s: 0.02,
             max_episode_s: 20.0,
-            miss_margin_m: 1.5,
+            miss_margin_m: 4.0,
             obs_kind: ObsKind::Teacher,
         }
     }
