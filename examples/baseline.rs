@@ -9,10 +9,9 @@
 //! after the build.
 
 use anyhow::Result;
-use glam::Vec3;
-use race_env::{BaselinePolicy, EvalConfig, EvalReport, Track, evaluate};
+use race_env::{BaselinePolicy, EvalConfig, Track, evaluate};
 use vision_racing::cli::Flags;
-use vision_racing::plot::{GateDraw, trajectories_png};
+use vision_racing::plot::report_outputs;
 
 fn main() -> Result<()> {
     let flags = Flags::parse(&["track", "episodes", "seed"])?;
@@ -24,44 +23,15 @@ fn main() -> Result<()> {
     let mut policy = BaselinePolicy::new(&track, &cfg.env.airframe, Default::default())?;
     let t0 = std::time::Instant::now();
     let mut report = evaluate(&mut policy, &cfg)?;
-    let wall = t0.elapsed().as_secs_f64();
     println!(
-        "{}\n{}",
-        EvalReport::markdown_header(),
-        report.markdown_row()
+        "evaluated {} episodes in {:.2} s wall",
+        report.episodes,
+        t0.elapsed().as_secs_f64()
     );
-    for f in &report.failures {
-        println!(
-            "  episode {}: {} (target gate {}, t = {:.2} s)",
-            f.episode, f.reason, f.gate_index, f.time_s
-        );
-    }
-    println!("evaluated {} episodes in {wall:.2} s wall", report.episodes);
-    std::fs::create_dir_all("results")?;
-    let gates: Vec<GateDraw> = track
-        .gates
-        .iter()
-        .map(|g| {
-            let p = g.pose();
-            GateDraw {
-                center: g.position_m,
-                axis: (p.rotation * Vec3::X).to_array(),
-                half_width: 0.5 * g.opening_m + g.frame_width_m,
-            }
-        })
-        .collect();
-    let png = format!("results/baseline-{}.png", track.name);
-    trajectories_png(
-        &png,
-        &format!("baseline on {}", track.name),
-        &gates,
-        &report.trajectories,
-        track.world_box.min_m,
-        track.world_box.max_m,
-    )?;
-    let json = format!("results/baseline-{}.json", track.name);
-    report.trajectories.clear();
-    std::fs::write(&json, serde_json::to_string_pretty(&report)?)?;
-    println!("wrote {json}, {png}");
-    Ok(())
+    report_outputs(
+        &track,
+        &mut report,
+        &format!("results/baseline-{}.png", track.name),
+        &format!("results/baseline-{}.json", track.name),
+    )
 }

@@ -15,12 +15,10 @@
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
 
 use anyhow::{Result, bail};
-use glam::Vec3;
 use policy_tcn::MlpActorCritic;
-use race_env::{BaselinePolicy, EvalConfig, EvalReport, Policy, Track, evaluate};
+use race_env::{BaselinePolicy, EvalConfig, Policy, Track, evaluate};
 use vision_racing::cli::Flags;
-use vision_racing::manifest::write_json;
-use vision_racing::plot::{GateDraw, trajectories_png};
+use vision_racing::plot::report_outputs;
 
 fn main() -> Result<()> {
     let flags = Flags::parse(&["track", "policy", "episodes", "seed"])?;
@@ -55,38 +53,10 @@ fn main() -> Result<()> {
         other => bail!("unknown --policy `{other}` (teacher or baseline)"),
     };
     let mut report = evaluate(policy.as_mut(), &cfg)?;
-    println!(
-        "{}\n{}",
-        EvalReport::markdown_header(),
-        report.markdown_row()
-    );
-    for f in &report.failures {
-        println!(
-            "  episode {}: {} (target gate {}, t = {:.2} s)",
-            f.episode, f.reason, f.gate_index, f.time_s
-        );
-    }
-    let gates: Vec<GateDraw> = track
-        .gates
-        .iter()
-        .map(|g| GateDraw {
-            center: g.position_m,
-            axis: (g.pose().rotation * Vec3::X).to_array(),
-            half_width: 0.5 * g.opening_m + g.frame_width_m,
-        })
-        .collect();
-    let png = format!("results/race-{}.png", track.name);
-    trajectories_png(
-        &png,
-        &format!("{} on {}", report.policy, track.name),
-        &gates,
-        &report.trajectories,
-        track.world_box.min_m,
-        track.world_box.max_m,
-    )?;
-    report.trajectories.clear();
-    let json = format!("results/race-{}.json", track.name);
-    write_json(&json, &report)?;
-    println!("wrote {json}, {png}");
-    Ok(())
+    report_outputs(
+        &track,
+        &mut report,
+        &format!("results/race-{}.png", track.name),
+        &format!("results/race-{}.json", track.name),
+    )
 }

@@ -260,3 +260,51 @@ pub fn trajectories_png(
         .map_err(|e| anyhow!("writing {}: {e}", path.display()))?;
     Ok(())
 }
+
+/// The gates of a track, for [`trajectories_png`].
+pub fn track_gates(track: &race_env::Track) -> Vec<GateDraw> {
+    track
+        .gates
+        .iter()
+        .map(|g| GateDraw {
+            center: g.position_m,
+            axis: (g.pose().rotation * glam::Vec3::X).to_array(),
+            half_width: 0.5 * g.opening_m + g.frame_width_m,
+        })
+        .collect()
+}
+
+/// Prints an evaluation report (markdown table and one line per failure)
+/// and writes its trajectory figure to `png` and the report (without
+/// trajectories) to `json`.
+pub fn report_outputs(
+    track: &race_env::Track,
+    report: &mut race_env::EvalReport,
+    png: &str,
+    json: &str,
+) -> Result<()> {
+    println!(
+        "{}\n{}",
+        race_env::EvalReport::markdown_header(),
+        report.markdown_row()
+    );
+    for f in &report.failures {
+        println!(
+            "  episode {}: {} (target gate {}, t = {:.2} s)",
+            f.episode, f.reason, f.gate_index, f.time_s
+        );
+    }
+    let title = format!("{} on {}", report.policy, track.name);
+    trajectories_png(
+        png,
+        &title,
+        &track_gates(track),
+        &report.trajectories,
+        track.world_box.min_m,
+        track.world_box.max_m,
+    )?;
+    report.trajectories.clear();
+    crate::manifest::write_json(json, report)?;
+    println!("wrote {json}, {png}");
+    Ok(())
+}

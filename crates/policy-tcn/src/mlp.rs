@@ -407,6 +407,22 @@ impl MlpActorCritic {
     }
 }
 
+impl MlpActorCritic {
+    /// [`race_env::Policy::act`] for the teacher: deterministic mean actions
+    /// from the teacher observation.
+    pub fn act_policy(
+        &self,
+        input: &race_env::PolicyInput<'_>,
+        actions: &mut [f32],
+    ) -> race_env::Result<()> {
+        self.act_deterministic(input.teacher_obs, actions)
+            .map_err(|e| race_env::RaceError::Policy {
+                policy: "teacher".into(),
+                message: e.to_string(),
+            })
+    }
+}
+
 /// The teacher as a [`race_env::Policy`]: deterministic mean actions from
 /// the teacher observation.
 impl race_env::Policy for MlpActorCritic {
@@ -419,16 +435,12 @@ impl race_env::Policy for MlpActorCritic {
         input: &race_env::PolicyInput<'_>,
         actions: &mut [f32],
     ) -> race_env::Result<()> {
-        self.act_deterministic(input.teacher_obs, actions)
-            .map_err(|e| race_env::RaceError::Policy {
-                policy: "teacher".into(),
-                message: e.to_string(),
-            })
+        self.act_policy(input, actions)
     }
 }
 
-/// A shared reference flies too (deterministic mean actions), so a model
-/// held by a trainer can be evaluated without moving it.
+/// A shared reference flies too, so a model held by a trainer can be
+/// evaluated without moving it.
 impl race_env::Policy for &MlpActorCritic {
     fn name(&self) -> String {
         "teacher".into()
@@ -439,10 +451,6 @@ impl race_env::Policy for &MlpActorCritic {
         input: &race_env::PolicyInput<'_>,
         actions: &mut [f32],
     ) -> race_env::Result<()> {
-        self.act_deterministic(input.teacher_obs, actions)
-            .map_err(|e| race_env::RaceError::Policy {
-                policy: "teacher".into(),
-                message: e.to_string(),
-            })
+        self.act_policy(input, actions)
     }
 }
