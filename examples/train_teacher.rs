@@ -79,6 +79,10 @@ fn main() -> Result<()> {
     let mut env_cfg = EnvConfig::for_track(track.clone());
     env_cfg.init.along_track_prob = 0.5;
     env_cfg.max_episode_s = 10.0;
+    // In training, crossing the target gate's plane anywhere outside its
+    // frame ends the episode: overshooting a gate must cost the crash
+    // penalty, or PPO learns to hover past it (evaluation keeps 4 m).
+    env_cfg.miss_margin_m = 1000.0;
     if !perception {
         env_cfg.reward.perception = 0.0;
     }
