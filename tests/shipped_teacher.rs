@@ -1,0 +1,33 @@
+//! End to end: the teacher shipped in `models/` (trained by the
+//! `train_teacher` example) loads, and races its track under the
+//! evaluation protocol with every episode successful and a lap time well
+//! below the baseline controller's, as its manifest claims.
+
+use policy_tcn::MlpActorCritic;
+use race_env::{BaselinePolicy, EvalConfig, Track, evaluate};
+
+#[test]
+fn shipped_circle_teacher_completes_every_lap_faster_than_the_baseline() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/models/teacher-circle.safetensors"
+    );
+    let mut teacher = MlpActorCritic::load(path).expect("shipped teacher loads");
+    let track = Track::circle();
+    let mut cfg = EvalConfig::for_track(track.clone());
+    cfg.episodes = 5;
+    cfg.seed = 11;
+    let report = evaluate(&mut teacher, &cfg).expect("evaluation runs");
+    assert_eq!(report.successes, 5, "{:?}", report.failures);
+    let mut baseline =
+        BaselinePolicy::new(&track, &cfg.env.airframe, Default::default()).expect("baseline");
+    let base = evaluate(&mut baseline, &cfg).expect("baseline evaluation");
+    let (t, b) = (
+        report.lap_time_mean_s.expect("lap time"),
+        base.lap_time_mean_s.expect("baseline lap"),
+    );
+    assert!(
+        t < 0.7 * b,
+        "teacher lap {t:.2} s is not 30 % below the baseline's {b:.2} s"
+    );
+}
