@@ -127,7 +127,9 @@ pub struct IterationLog {
     pub mean_episode_len: f32,
     /// Fraction that finished every lap.
     pub success_rate: f32,
-    /// Mean lap time of the successful ones (s; NaN if none).
+    /// Mean lap time of the successful ones (s; NaN if none). With starts
+    /// spread along the track these include partial laps; the evaluation
+    /// protocol's lap times do not.
     pub lap_time_s: f32,
     /// Mean policy (surrogate) loss.
     pub policy_loss: f32,

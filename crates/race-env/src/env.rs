@@ -41,7 +41,7 @@
 use std::sync::Arc;
 
 use gate_render::{CameraConfig, GateSpec, Pose};
-use glam::{DQuat, DVec3, Mat3, Vec2, Vec3};
+use glam::{DVec3, Mat3, Vec2, Vec3};
 use quad_dynamics::{Command, QuadModel, QuadParams, QuadState};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
@@ -1048,9 +1048,4 @@ pub fn teacher_slice<'a>(obs: &'a [f32], name: &str) -> Option<&'a [f32]> {
         .iter()
         .find(|(n, _)| *n == name)
         .map(|(_, r)| &obs[r.clone()])
-}
-
-/// The rotation of a quaternion state as glam `f32` (helper for callers).
-pub fn attitude_f32(q: DQuat) -> glam::Quat {
-    q.as_quat().normalize()
 }
