@@ -1,10 +1,12 @@
 //! Train the state-based teacher with PPO on one track.
 //!
-//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception]`
+//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--progress center-line|gate-distance]`
 //!
 //! Trains `policy_tcn::MlpActorCritic` (43 → 128 → 128 → 4, ReLU) with the
 //! progress + perception-aware reward (the paper's teacher; `--no-perception`
-//! for the ablation), starting half of the episodes spread along the track.
+//! for the ablation; `--progress gate-distance` rewards the decrease of the
+//! distance to the target gate instead of the centre-line progress, which the
+//! Figure8 and Split-S teachers need), starting half of the episodes spread along the track.
 //! Every `--eval-every` iterations (default 10) it runs the evaluation
 //! protocol (10 episodes, ±0.1 m start jitter) and keeps the best checkpoint
 //! (success first, then lap time) in `models/teacher-<track>.safetensors`
@@ -23,7 +25,9 @@ use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use policy_tcn::{MlpActorCritic, MlpConfig};
 use ppo::{Control, Ppo, PpoConfig};
-use race_env::{BaselinePolicy, EnvConfig, EvalConfig, EvalReport, RaceVecEnv, Track, evaluate};
+use race_env::{
+    BaselinePolicy, EnvConfig, EvalConfig, EvalReport, ProgressMode, RaceVecEnv, Track, evaluate,
+};
 use serde::Serialize;
 use vision_racing::cli::Flags;
 use vision_racing::manifest::{command_line, git_revision, write_json};
@@ -61,6 +65,7 @@ fn main() -> Result<()> {
         "envs",
         "eval-every",
         "no-perception",
+        "progress",
         "out",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
@@ -86,6 +91,11 @@ fn main() -> Result<()> {
     if !perception {
         env_cfg.reward.perception = 0.0;
     }
+    env_cfg.reward.progress_mode = match flags.get("progress").unwrap_or("center-line") {
+        "center-line" => ProgressMode::CenterLine,
+        "gate-distance" => ProgressMode::GateDistance,
+        other => anyhow::bail!("--progress must be center-line or gate-distance, got {other:?}"),
+    };
     let mut env = RaceVecEnv::new(env_cfg.clone(), n_envs, seed)?;
     // Start from the hover action, so the untrained policy does not shoot
     // into the ceiling (action 0 is mid-range thrust, about 2.3 g).

@@ -35,7 +35,8 @@
 //! crash·[crashed] + gate·[passed]`, with `s` the projection of the
 //! position on the line from the previous gate's centre (the start, for the
 //! first gate) to the target gate's, capped at the target gate (overshooting
-//! a gate without passing it earns nothing), and `p_c` the target gate's centre in
+//! a gate without passing it earns nothing; [`ProgressMode::GateDistance`]
+//! uses minus the distance to the target gate's centre instead), and `p_c` the target gate's centre in
 //! normalised image coordinates (`r_p = 0` when it is behind the camera).
 
 use std::sync::Arc;
@@ -87,10 +88,30 @@ pub enum ObsKind {
     StudentState,
 }
 
+/// How the progress term measures advance towards the target gate.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ProgressMode {
+    /// Projection on the line from the previous gate's centre to the
+    /// target's, capped at the target gate (the paper's reward, after Song
+    /// et al. 2021). Flying past a gate's centre line without passing the
+    /// gate earns nothing more, and nothing less.
+    #[default]
+    CenterLine,
+    /// Decrease of the distance to the target gate's centre, `d_{t−1} − d_t`
+    /// (Kaufmann et al. 2023). Equal to the centre-line progress on the
+    /// line, but it still points at the gate after an overshoot, which
+    /// tracks with gates at an angle to their segment (Figure8, Split-S)
+    /// need for PPO to recover.
+    GateDistance,
+}
+
 /// Reward weights (per step).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardConfig {
+    /// How progress is measured (default: [`ProgressMode::CenterLine`]).
+    pub progress_mode: ProgressMode,
     /// Weight of the progress along the gate-to-gate centre line, per metre
     /// (default: 1.0).
     pub progress: f32,
@@ -108,6 +129,7 @@ pub struct RewardConfig {
 impl Default for RewardConfig {
     fn default() -> Self {
         Self {
+            progress_mode: ProgressMode::CenterLine,
             progress: 1.0,
             perception: 0.005,
             body_rate: 0.0005,
@@ -527,6 +549,9 @@ impl Shared {
     /// earns no progress.
     fn progress_of(&self, passed: usize, p: Vec3) -> f32 {
         let (a, b) = self.segment(passed);
+        if self.cfg.reward.progress_mode == ProgressMode::GateDistance {
+            return -(p - b).length();
+        }
         let len = (b - a).length();
         let d = (b - a).normalize_or_zero();
         (p - a).dot(d).min(len)

@@ -11,8 +11,8 @@ pub mod track;
 pub use baseline::{BaselineConfig, BaselinePolicy};
 pub use env::{
     ACTION_DIM, ActionMapping, Disturbances, EnvConfig, EpisodeEnd, EpisodeStats, InitConfig,
-    ObsKind, RaceVecEnv, RewardConfig, RewardTerms, STUDENT_LAYOUT, STUDENT_STATE_DIM, StepBuffers,
-    TEACHER_LAYOUT, TEACHER_OBS_DIM, VecEnv,
+    ObsKind, ProgressMode, RaceVecEnv, RewardConfig, RewardTerms, STUDENT_LAYOUT,
+    STUDENT_STATE_DIM, StepBuffers, TEACHER_LAYOUT, TEACHER_OBS_DIM, VecEnv,
 };
 pub use error::{RaceError, Result};
 pub use eval::{EvalConfig, EvalReport, Failure, evaluate, evaluate_with_renderer};

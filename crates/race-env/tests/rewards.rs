@@ -5,7 +5,8 @@
 
 use glam::DVec3;
 use race_env::{
-    EnvConfig, Gate, RaceVecEnv, RewardConfig, StartPose, StepBuffers, Track, VecEnv, WorldBox,
+    EnvConfig, Gate, ProgressMode, RaceVecEnv, RewardConfig, StartPose, StepBuffers, Track, VecEnv,
+    WorldBox,
 };
 
 fn env_with(reward: RewardConfig) -> RaceVecEnv {
@@ -46,6 +47,7 @@ fn progress_is_positive_toward_the_gate_and_negative_away() {
         body_rate: 0.0,
         crash: 0.0,
         gate: 0.0,
+        ..RewardConfig::default()
     };
     let mut env = env_with(only_progress);
     let toward = reward_moving(&mut env, 3.0, 0.0);
@@ -56,6 +58,42 @@ fn progress_is_positive_toward_the_gate_and_negative_away() {
 }
 
 #[test]
+fn gate_distance_progress_still_points_at_the_gate_after_an_overshoot() {
+    let cfg = |mode| RewardConfig {
+        progress_mode: mode,
+        progress: 1.0,
+        perception: 0.0,
+        body_rate: 0.0,
+        crash: 0.0,
+        gate: 0.0,
+    };
+    // On the centre line both modes agree.
+    let mut env = env_with(cfg(ProgressMode::GateDistance));
+    let toward = reward_moving(&mut env, 3.0, 0.0);
+    assert!((toward - 0.06).abs() < 0.005, "toward {toward}");
+    // Beside the gate, level with its plane but 3 m to its side, moving
+    // sideways towards its centre: the capped centre line gives nothing,
+    // the gate distance rewards the approach.
+    let sideways = |env: &mut RaceVecEnv| {
+        let mut st = env.model().hover_state(DVec3::new(4.9, 3.0, 2.0), 0.0);
+        st.vel_world = DVec3::new(0.0, -3.0, 0.0);
+        env.set_state(0, st).expect("test step");
+        let hover = env.action_mapping().to_action(9.81, [0.0; 3]);
+        let mut out = StepBuffers::new(1, env.obs_dim());
+        env.step(&hover, &mut out).expect("test step");
+        out.rewards[0]
+    };
+    let mut line = env_with(cfg(ProgressMode::CenterLine));
+    let r_line = sideways(&mut line);
+    let r_dist = sideways(&mut env);
+    assert!(r_line.abs() < 1e-3, "centre line beside the gate: {r_line}");
+    assert!(
+        (r_dist - 0.06).abs() < 0.006,
+        "gate distance beside the gate: {r_dist}"
+    );
+}
+
+#[test]
 fn perception_term_rewards_looking_at_the_gate() {
     let only_perception = RewardConfig {
         progress: 0.0,
@@ -63,6 +101,7 @@ fn perception_term_rewards_looking_at_the_gate() {
         body_rate: 0.0,
         crash: 0.0,
         gate: 0.0,
+        ..RewardConfig::default()
     };
     let mut env = env_with(only_perception);
     // Warm up the image-velocity estimate with two steps at rest each.
@@ -83,6 +122,7 @@ fn crash_penalty_and_gate_bonus_fire_on_their_events() {
         body_rate: 0.0,
         crash: 5.0,
         gate: 2.0,
+        ..RewardConfig::default()
     };
     let mut env = env_with(events);
     let hover = env.action_mapping().to_action(9.81, [0.0; 3]);

@@ -1,0 +1,77 @@
+//! Encoder throughput: `embed` (inference, the student's per-frame cost)
+//! on batches of 64×64 images, and one training step (two augmented views,
+//! detection + BYOL, backward, AdamW, EMA).
+//!
+//! `cargo bench -p byol-encoder --bench encoder`
+
+// criterion_group! generates an undocumented public function.
+#![allow(missing_docs)]
+
+use byol_encoder::{Encoder, EncoderConfig, TrainConfig, Trainer};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use gate_render::{GateTruth, ImageBatch};
+use glam::Vec2;
+
+fn images(n: usize) -> ImageBatch {
+    let data = (0..n * 64 * 64 * 3)
+        .map(|i| ((i * 7919) % 251) as u8)
+        .collect();
+    ImageBatch::from_raw(n, 64, 64, data).expect("batch")
+}
+
+fn truth(n: usize) -> Vec<Vec<GateTruth>> {
+    let g = GateTruth {
+        gate: 0,
+        corners_px: [
+            Vec2::new(20.0, 20.0),
+            Vec2::new(40.0, 20.0),
+            Vec2::new(40.0, 40.0),
+            Vec2::new(20.0, 40.0),
+        ],
+        corners_in_front: true,
+        bbox_px: [16.0, 16.0, 44.0, 44.0],
+        in_frame: true,
+        occluded: false,
+        visible_fraction: 1.0,
+        center_normalized: Vec2::ZERO,
+        depth_m: 4.0,
+    };
+    vec![vec![g]; n]
+}
+
+fn bench(c: &mut Criterion) {
+    let enc = Encoder::new(EncoderConfig::default(), 0).expect("encoder");
+    let mut g = c.benchmark_group("embed_64x64");
+    for n in [64usize, 256] {
+        let b = images(n);
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(format!("batch_{n}"), |bch| {
+            bch.iter(|| enc.embed(&b).expect("embed"))
+        });
+    }
+    g.finish();
+    let mut g = c.benchmark_group("train_step_64x64");
+    g.sample_size(10);
+    for byol in [true, false] {
+        let cfg = TrainConfig {
+            byol_weight: if byol { 1.0 } else { 0.0 },
+            ..Default::default()
+        };
+        let n = cfg.batch;
+        let mut tr = Trainer::new(EncoderConfig::default(), cfg, 1000, 0).expect("trainer");
+        let b = images(n);
+        let x: Vec<f32> = b.data.iter().map(|&v| v as f32 / 255.0).collect();
+        let t = truth(n);
+        g.throughput(Throughput::Elements(n as u64));
+        let name = if byol {
+            "detection_byol_batch_64"
+        } else {
+            "detection_only_batch_64"
+        };
+        g.bench_function(name, |bch| bch.iter(|| tr.step(&x, &t).expect("step")));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

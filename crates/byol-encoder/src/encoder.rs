@@ -1,0 +1,477 @@
+//! The gate-detector network and its embedding.
+//!
+//! ```text
+//! image [N, S, S, 3] u8 → f32 in [0, 1] → per-image standardisation
+//! backbone: five 3×3 stride-2 convolutions (ReLU) → C3 (S/8), C4 (S/16), C5 (S/32)
+//! neck (top-down, FPN-like): N5 = 1×1(C5); N4 = 3×3(1×1(C4) + up(N5)); N3 = 3×3(1×1(C3) + up(N4))
+//! head: one 1×1 convolution per scale → [N, h, w, 13]
+//!       (objectness logit, box dx dy ln w ln h, four corners' dx dy)
+//! embedding z: each head output average-pooled to a g×g grid, concatenated,
+//!       l2-normalised: D = 3 · 13 · g² (156 with the default g = 2)
+//! ```
+//!
+//! The paper average-pools the head outputs "to downsample" them; pooling
+//! to a 2×2 grid rather than a single value keeps where in the image the
+//! gate is, which a single global average of cell-relative box offsets would
+//! lose. Per-image standardisation of the input (zero mean, unit variance
+//! over all pixels and channels) makes the network blind to a global
+//! intensity scale by construction; it is an architectural choice, not a
+//! training augmentation.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use gate_render::ImageBatch;
+use serde::{Deserialize, Serialize};
+
+use crate::conv::{ConvNhwc, upsample2x};
+use crate::error::{EncoderError, Result};
+
+/// Channels of each detection-head output: objectness logit, box (4),
+/// opening corners (8).
+pub const HEAD_CHANNELS: usize = 13;
+/// Detection scales (strides 8, 16 and 32).
+pub const LEVELS: usize = 3;
+/// Stride of each detection scale in pixels.
+pub const STRIDES: [usize; LEVELS] = [8, 16, 32];
+
+/// Architecture of a [`GateEncoder`].
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EncoderConfig {
+    /// Side of the square input image in pixels; a multiple of 32 and at
+    /// least 32 (default: 64, the renderer's default).
+    pub image_size: usize,
+    /// Output channels of the five stride-2 backbone convolutions
+    /// (default: 8, 16, 32, 64, 64).
+    pub backbone_channels: [usize; 5],
+    /// Channels of the neck (default: 32).
+    pub neck_channels: usize,
+    /// Side of the grid each head output is average-pooled to for the
+    /// embedding; must divide `image_size / 32` (default: 2).
+    pub pool_grid: usize,
+}
+
+impl Default for EncoderConfig {
+    fn default() -> Self {
+        Self {
+            image_size: 64,
+            backbone_channels: [8, 16, 32, 64, 64],
+            neck_channels: 32,
+            pool_grid: 2,
+        }
+    }
+}
+
+impl EncoderConfig {
+    /// Checks every field, naming the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        if self.image_size < 32 || !self.image_size.is_multiple_of(32) {
+            return Err(EncoderError::Config {
+                field: "image_size",
+                reason: format!(
+                    "must be a multiple of 32 and >= 32, got {}",
+                    self.image_size
+                ),
+            });
+        }
+        if self.backbone_channels.contains(&0) {
+            return Err(EncoderError::Config {
+                field: "backbone_channels",
+                reason: format!("must all be > 0, got {:?}", self.backbone_channels),
+            });
+        }
+        if self.neck_channels == 0 {
+            return Err(EncoderError::Config {
+                field: "neck_channels",
+                reason: "must be > 0".into(),
+            });
+        }
+        let coarse = self.image_size / 32;
+        if self.pool_grid == 0 || !coarse.is_multiple_of(self.pool_grid) {
+            return Err(EncoderError::Config {
+                field: "pool_grid",
+                reason: format!(
+                    "must divide image_size / 32 = {coarse}, got {}",
+                    self.pool_grid
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// Size D of the embedding: `3 · 13 · pool_grid²`.
+    pub fn embedding_dim(&self) -> usize {
+        LEVELS * HEAD_CHANNELS * self.pool_grid * self.pool_grid
+    }
+
+    /// Side of the cell grid of each detection scale.
+    pub fn grid_sizes(&self) -> [usize; LEVELS] {
+        STRIDES.map(|s| self.image_size / s)
+    }
+}
+
+/// Raw detection-head outputs, one `[N, h, w, 13]` tensor per scale
+/// (strides 8, 16, 32).
+#[derive(Clone, Debug)]
+pub struct HeadOutputs {
+    /// Per scale, finest first.
+    pub levels: [Tensor; LEVELS],
+}
+
+/// The detector network (a candle module; weights live in the caller's
+/// [`VarBuilder`]). Stable tensor names: `backbone.{0..4}`, `lateral.{3,4,5}`,
+/// `neck.{3,4}`, `head.{3,4,5}`, each with `.weight` and `.bias`.
+#[derive(Clone, Debug)]
+pub struct GateEncoder {
+    cfg: EncoderConfig,
+    backbone: Vec<ConvNhwc>,
+    lateral: [ConvNhwc; 3],
+    neck: [ConvNhwc; 2],
+    head: [ConvNhwc; 3],
+}
+
+impl GateEncoder {
+    /// Builds the network with weights from `vb`.
+    pub fn new(cfg: EncoderConfig, vb: VarBuilder) -> Result<Self> {
+        cfg.validate()?;
+        let ch = cfg.backbone_channels;
+        let nc = cfg.neck_channels;
+        let mut backbone = Vec::with_capacity(5);
+        let mut c_in = 3;
+        for (i, &c) in ch.iter().enumerate() {
+            backbone.push(ConvNhwc::new(
+                c_in,
+                c,
+                3,
+                2,
+                vb.pp(format!("backbone.{i}")),
+            )?);
+            c_in = c;
+        }
+        let lateral = [
+            ConvNhwc::new(ch[2], nc, 1, 1, vb.pp("lateral.3"))?,
+            ConvNhwc::new(ch[3], nc, 1, 1, vb.pp("lateral.4"))?,
+            ConvNhwc::new(ch[4], nc, 1, 1, vb.pp("lateral.5"))?,
+        ];
+        let neck = [
+            ConvNhwc::new(nc, nc, 3, 1, vb.pp("neck.3"))?,
+            ConvNhwc::new(nc, nc, 3, 1, vb.pp("neck.4"))?,
+        ];
+        let head = [
+            ConvNhwc::new(nc, HEAD_CHANNELS, 1, 1, vb.pp("head.3"))?,
+            ConvNhwc::new(nc, HEAD_CHANNELS, 1, 1, vb.pp("head.4"))?,
+            ConvNhwc::new(nc, HEAD_CHANNELS, 1, 1, vb.pp("head.5"))?,
+        ];
+        Ok(Self {
+            cfg,
+            backbone,
+            lateral,
+            neck,
+            head,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EncoderConfig {
+        &self.cfg
+    }
+
+    /// Runs the detector on `x`, `[N, S, S, 3]` floats in [0, 1].
+    pub fn forward(&self, x: &Tensor) -> Result<HeadOutputs> {
+        let (n, h, w, c) = x.dims4()?;
+        let s = self.cfg.image_size;
+        if h != s || w != s || c != 3 {
+            return Err(EncoderError::Images {
+                expected: format!("[N, {s}, {s}, 3]"),
+                got: format!("[{n}, {h}, {w}, {c}]"),
+            });
+        }
+        // Per-image standardisation over all pixels and channels.
+        let flat = x.reshape((n, h * w * c))?;
+        let mean = flat.mean_keepdim(1)?;
+        let centred = flat.broadcast_sub(&mean)?;
+        let std = (centred.sqr()?.mean_keepdim(1)? + 1e-4)?.sqrt()?;
+        let mut y = centred.broadcast_div(&std)?.reshape((n, h, w, c))?;
+        let mut feats = Vec::with_capacity(5);
+        for conv in &self.backbone {
+            y = conv.forward(&y)?.relu()?;
+            feats.push(y.clone());
+        }
+        let n5 = self.lateral[2].forward(&feats[4])?;
+        let n4 = (self.lateral[1].forward(&feats[3])? + upsample2x(&n5)?)?;
+        let n4 = self.neck[1].forward(&n4)?.relu()?;
+        let n3 = (self.lateral[0].forward(&feats[2])? + upsample2x(&n4)?)?;
+        let n3 = self.neck[0].forward(&n3)?.relu()?;
+        Ok(HeadOutputs {
+            levels: [
+                self.head[0].forward(&n3)?,
+                self.head[1].forward(&n4)?,
+                self.head[2].forward(&n5.relu()?)?,
+            ],
+        })
+    }
+
+    /// The embedding z of head outputs: each scale average-pooled to a
+    /// `g×g` grid, concatenated, l2-normalised, `[N, D]`.
+    pub fn embedding(&self, heads: &HeadOutputs) -> Result<Tensor> {
+        let g = self.cfg.pool_grid;
+        let mut parts = Vec::with_capacity(LEVELS);
+        for t in &heads.levels {
+            let (n, h, w, c) = t.dims4()?;
+            let pooled = t
+                .reshape((n, g, h / g, g, w / g, c))?
+                .mean(4)?
+                .mean(2)?
+                .reshape((n, g * g * c))?;
+            parts.push(pooled);
+        }
+        let z = Tensor::cat(&parts, 1)?;
+        let norm = (z.sqr()?.sum_keepdim(1)? + 1e-12)?.sqrt()?;
+        Ok(z.broadcast_div(&norm)?)
+    }
+}
+
+/// Converts a `gate-render` batch `[N, H, W, 3]` of `u8` into an f32
+/// tensor in [0, 1] on `device`, checking it against `cfg`.
+pub fn images_to_tensor(
+    images: &ImageBatch,
+    cfg: &EncoderConfig,
+    device: &Device,
+) -> Result<Tensor> {
+    let s = cfg.image_size;
+    if images.n == 0 {
+        return Err(EncoderError::Images {
+            expected: "at least one image".into(),
+            got: "an empty batch".into(),
+        });
+    }
+    if images.height != s || images.width != s {
+        return Err(EncoderError::Images {
+            expected: format!("{s}×{s} RGB"),
+            got: format!("{}×{}", images.width, images.height),
+        });
+    }
+    if images.data.len() != images.n * s * s * 3 {
+        return Err(EncoderError::Images {
+            expected: format!(
+                "{} bytes ({} images of {s}×{s}×3)",
+                images.n * s * s * 3,
+                images.n
+            ),
+            got: format!("{} bytes", images.data.len()),
+        });
+    }
+    let data: Vec<f32> = images.data.iter().map(|&b| b as f32 / 255.0).collect();
+    Ok(Tensor::from_vec(data, (images.n, s, s, 3), device)?)
+}
+
+/// A [`GateEncoder`] with its own weights: build, embed, save and load.
+pub struct Encoder {
+    net: GateEncoder,
+    varmap: VarMap,
+    device: Device,
+}
+
+impl std::fmt::Debug for Encoder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Encoder")
+            .field("cfg", &self.net.cfg)
+            .finish()
+    }
+}
+
+impl Encoder {
+    /// A freshly initialised encoder on the CPU, weights drawn from `seed`.
+    pub fn new(cfg: EncoderConfig, seed: u64) -> Result<Self> {
+        let device = Device::Cpu;
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
+        let net = GateEncoder::new(cfg, vb)?;
+        seeded_init(&varmap, seed)?;
+        set_objectness_prior(&varmap, OBJECTNESS_PRIOR)?;
+        Ok(Self {
+            net,
+            varmap,
+            device,
+        })
+    }
+
+    /// The network.
+    pub fn net(&self) -> &GateEncoder {
+        &self.net
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EncoderConfig {
+        &self.net.cfg
+    }
+
+    /// The weights (for optimisers and EMA updates).
+    pub fn varmap(&self) -> &VarMap {
+        &self.varmap
+    }
+
+    /// The device the weights live on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Embeddings `[N, D]` (l2-normalised) of a `gate-render` batch.
+    pub fn embed(&self, images: &ImageBatch) -> Result<Tensor> {
+        let x = images_to_tensor(images, &self.net.cfg, &self.device)?;
+        self.net.embedding(&self.net.forward(&x)?)
+    }
+
+    /// Embeddings as rows of `f32`, `N × D`.
+    pub fn embed_vec(&self, images: &ImageBatch) -> Result<Vec<f32>> {
+        Ok(self.embed(images)?.flatten_all()?.to_vec1::<f32>()?)
+    }
+
+    /// Detection-head outputs of a `gate-render` batch.
+    pub fn heads(&self, images: &ImageBatch) -> Result<HeadOutputs> {
+        let x = images_to_tensor(images, &self.net.cfg, &self.device)?;
+        self.net.forward(&x)
+    }
+
+    /// Saves the weights to `path` (safetensors) and the configuration to
+    /// `path` with extension `json`.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        let path = path.as_ref();
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| EncoderError::io(dir, e))?;
+        }
+        let tensors = var_tensors(&self.varmap)?;
+        candle_core::safetensors::save(&tensors, path)?;
+        let json =
+            serde_json::to_string_pretty(&self.net.cfg).map_err(|e| EncoderError::io(path, e))?;
+        let cfg_path = path.with_extension("json");
+        std::fs::write(&cfg_path, json).map_err(|e| EncoderError::io(&cfg_path, e))?;
+        Ok(())
+    }
+
+    /// Loads an encoder saved by [`Encoder::save`]; a missing tensor, or one
+    /// whose shape disagrees with the JSON configuration, is a typed error
+    /// naming it.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let cfg_path = path.with_extension("json");
+        let text =
+            std::fs::read_to_string(&cfg_path).map_err(|e| EncoderError::io(&cfg_path, e))?;
+        let cfg: EncoderConfig =
+            serde_json::from_str(&text).map_err(|e| EncoderError::Dataset {
+                path: cfg_path.display().to_string(),
+                reason: format!("not an encoder configuration: {e}"),
+            })?;
+        let enc = Self::new(cfg, 0)?;
+        let tensors = candle_core::safetensors::load(path, &enc.device)
+            .map_err(|e| EncoderError::io(path, e))?;
+        load_into(&enc.varmap, &tensors, &path.display().to_string())?;
+        Ok(enc)
+    }
+
+    /// Copies weights from another var map with the same names (used by
+    /// the trainer to export its online network).
+    pub fn copy_from(&self, src: &VarMap) -> Result<()> {
+        load_into(&self.varmap, &var_tensors(src)?, "<var map>")
+    }
+}
+
+/// Re-initialises every variable of `varmap` from `seed` (candle's CPU
+/// initialisers draw from an unseeded generator): `*.weight` of shape
+/// `[out, fan_in]` from Kaiming-normal `N(0, 2/fan_in)`, biases zero.
+/// Variables are visited in name order, so the result depends on the seed
+/// only.
+pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
+    use rand::SeedableRng;
+    use rand_distr::Distribution;
+    let data = varmap.data().lock().map_err(|_| EncoderError::Config {
+        field: "varmap",
+        reason: "lock poisoned".into(),
+    })?;
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
+    for name in names {
+        let var = &data[name];
+        let dims = var.dims().to_vec();
+        let count: usize = dims.iter().product();
+        let values: Vec<f32> = if name.ends_with("weight") && dims.len() == 2 {
+            let std = (2.0 / dims[1].max(1) as f32).sqrt();
+            let normal =
+                rand_distr::Normal::new(0.0f32, std).map_err(|e| EncoderError::Config {
+                    field: "init",
+                    reason: e.to_string(),
+                })?;
+            (0..count).map(|_| normal.sample(&mut rng)).collect()
+        } else {
+            vec![0.0; count]
+        };
+        var.set(&Tensor::from_vec(values, dims, var.device())?)?;
+    }
+    Ok(())
+}
+
+/// Initial objectness probability of every cell: most cells hold no gate,
+/// and starting the logits at 0 (p = 0.5) makes the first steps' loss (and
+/// gradients) a hundred times that of the boxes (focal-loss prior, Lin et
+/// al. 2017).
+pub const OBJECTNESS_PRIOR: f32 = 0.01;
+
+/// Sets the objectness bias of the three head convolutions to the logit of
+/// `prior`.
+pub fn set_objectness_prior(varmap: &VarMap, prior: f32) -> Result<()> {
+    let data = varmap.data().lock().map_err(|_| EncoderError::Config {
+        field: "varmap",
+        reason: "lock poisoned".into(),
+    })?;
+    let logit = (prior / (1.0 - prior)).ln();
+    for l in [3, 4, 5] {
+        if let Some(b) = data.get(&format!("head.{l}.bias")) {
+            let mut v = vec![0f32; HEAD_CHANNELS];
+            v[0] = logit;
+            b.set(&Tensor::from_vec(v, HEAD_CHANNELS, b.device())?)?;
+        }
+    }
+    Ok(())
+}
+
+/// The tensors of a var map by name.
+pub fn var_tensors(varmap: &VarMap) -> Result<HashMap<String, Tensor>> {
+    let data = varmap.data().lock().map_err(|_| EncoderError::Config {
+        field: "varmap",
+        reason: "lock poisoned".into(),
+    })?;
+    let mut out = HashMap::with_capacity(data.len());
+    for (k, v) in data.iter() {
+        out.insert(k.clone(), v.as_tensor().copy()?);
+    }
+    Ok(out)
+}
+
+/// Sets every variable of `varmap` from `tensors`, checking names and shapes.
+pub fn load_into(varmap: &VarMap, tensors: &HashMap<String, Tensor>, source: &str) -> Result<()> {
+    let data = varmap.data().lock().map_err(|_| EncoderError::Config {
+        field: "varmap",
+        reason: "lock poisoned".into(),
+    })?;
+    for (name, var) in data.iter() {
+        let t = tensors
+            .get(name)
+            .ok_or_else(|| EncoderError::MissingTensor {
+                name: name.clone(),
+                path: source.to_string(),
+            })?;
+        if t.dims() != var.dims() {
+            return Err(EncoderError::TensorShape {
+                name: name.clone(),
+                expected: var.dims().to_vec(),
+                got: t.dims().to_vec(),
+            });
+        }
+        var.set(&t.to_dtype(DType::F32)?)?;
+    }
+    Ok(())
+}

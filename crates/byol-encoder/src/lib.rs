@@ -1,0 +1,24 @@
+#![doc = include_str!("../README.md")]
+
+pub mod augment;
+pub mod byol;
+pub mod conv;
+pub mod dataset;
+pub mod detect;
+pub mod encoder;
+pub mod error;
+pub mod train;
+
+pub use augment::{AugmentConfig, augment_batch, cutout_color, random_convolution};
+pub use byol::{Mlp, byol_loss, ema_tau, ema_update};
+pub use dataset::{Dataset, DatasetManifest, ShardLabels, ShardWriter};
+pub use detect::{
+    Detection, DetectionConfig, DetectionLoss, DetectionMetrics, GateRole, MetricsAccumulator,
+    Targets, decode, detection_loss, iou,
+};
+pub use encoder::{
+    Encoder, EncoderConfig, GateEncoder, HEAD_CHANNELS, HeadOutputs, LEVELS, STRIDES,
+    images_to_tensor,
+};
+pub use error::{EncoderError, Result};
+pub use train::{StepLosses, TrainConfig, Trainer, evaluate_detection};

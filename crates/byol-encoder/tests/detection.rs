@@ -1,0 +1,131 @@
+//! Detection targets, decoding and metrics on hand-built cases: a gate's
+//! encoded target decodes back to its box and corners; perfect detections
+//! score AP 1, precision 1 and recall 1; a false positive and a miss lower
+//! precision and recall as counted by hand; a detection of an ignored
+//! (too small) gate is neither.
+
+mod common;
+
+use byol_encoder::{
+    DetectionConfig, EncoderConfig, GateRole, HEAD_CHANNELS, HeadOutputs, MetricsAccumulator,
+    STRIDES, Targets, decode, detection_loss, iou,
+};
+use candle_core::{Device, Tensor};
+use common::gate;
+
+/// Head outputs whose every cell says "nothing" except where the targets
+/// put a gate: there, a confident logit and the exact regression targets.
+fn perfect_heads(t: &Targets, enc: &EncoderConfig) -> HeadOutputs {
+    let grids = enc.grid_sizes();
+    let levels = [0, 1, 2].map(|l| {
+        let g = grids[l];
+        let cells = t.n * g * g;
+        let mut v = vec![0f32; cells * HEAD_CHANNELS];
+        for c in 0..cells {
+            let o = &mut v[c * HEAD_CHANNELS..(c + 1) * HEAD_CHANNELS];
+            if t.obj[l][c] > 0.5 {
+                o[0] = 8.0;
+                o[1..5].copy_from_slice(&t.boxes[l][c * 4..c * 4 + 4]);
+                o[5..13].copy_from_slice(&t.corners[l][c * 8..c * 8 + 8]);
+            } else {
+                o[0] = -8.0;
+            }
+        }
+        Tensor::from_vec(v, (t.n, g, g, HEAD_CHANNELS), &Device::Cpu).expect("tensor")
+    });
+    HeadOutputs { levels }
+}
+
+#[test]
+fn targets_decode_back_to_the_ground_truth() {
+    let enc = EncoderConfig::default();
+    let det = DetectionConfig::default();
+    // Small (level 0), medium (level 1), large (level 2) gates.
+    let truth = vec![
+        vec![gate(10.0, 12.0, 24.0, 26.0)],
+        vec![gate(20.0, 8.0, 50.0, 38.0)],
+        vec![gate(2.0, 1.0, 62.0, 63.0), gate(40.0, 40.0, 52.0, 52.0)],
+    ];
+    let t = Targets::build(&truth, &enc, &det);
+    assert_eq!(t.positives, 4);
+    assert_eq!(t.obj[0].iter().sum::<f32>(), 2.0);
+    assert_eq!(t.obj[1].iter().sum::<f32>(), 1.0);
+    assert_eq!(t.obj[2].iter().sum::<f32>(), 1.0);
+    // Gate 0 (centre 17, 19, stride 8) sits in level-0 cell row 2, col 2.
+    assert_eq!(t.obj[0][2 * 8 + 2], 1.0);
+    let heads = perfect_heads(&t, &enc);
+    let dets = decode(&heads, 0.5, &det).expect("decode");
+    for (d, gt) in dets.iter().zip(&truth) {
+        assert_eq!(d.len(), gt.len());
+        for g in gt {
+            let best = d
+                .iter()
+                .map(|x| iou(&x.bbox_px, &g.bbox_px))
+                .fold(0.0, f32::max);
+            assert!(best > 0.999, "box not recovered: IoU {best}");
+        }
+    }
+    let m = {
+        let mut acc = MetricsAccumulator::new(det);
+        for (d, gt) in dets.iter().zip(&truth) {
+            acc.add(d, gt);
+        }
+        acc.finish()
+    };
+    assert_eq!(m.gates, 4);
+    assert!(
+        (m.ap50 - 1.0).abs() < 1e-9 && m.precision == 1.0 && m.recall == 1.0,
+        "{m:?}"
+    );
+    assert!(m.corner_error_px < 1e-3, "{m:?}");
+    // Perfect heads have a lower loss than the same heads with a wrong box.
+    let good = detection_loss(&heads, &t, &det)
+        .expect("loss")
+        .total
+        .to_scalar::<f32>()
+        .expect("s");
+    let mut t_shift = t.clone();
+    for b in t_shift.boxes[0].iter_mut() {
+        *b += 0.5;
+    }
+    let bad = detection_loss(&heads, &t_shift, &det)
+        .expect("loss")
+        .total
+        .to_scalar::<f32>()
+        .expect("s");
+    assert!(bad > good + 0.1, "good {good} bad {bad}");
+    assert_eq!(STRIDES, [8, 16, 32]);
+}
+
+#[test]
+fn precision_recall_and_ignored_gates_by_hand() {
+    let det = DetectionConfig::default();
+    let a = gate(10.0, 10.0, 30.0, 30.0);
+    let b = gate(40.0, 40.0, 60.0, 60.0);
+    let tiny = gate(2.0, 50.0, 4.0, 52.0);
+    assert_eq!(det.role(&tiny), GateRole::Ignored);
+    let hit = byol_encoder::Detection {
+        score: 0.9,
+        bbox_px: [11.0, 10.0, 30.0, 31.0],
+        corners_px: [[0.0; 2]; 4],
+    };
+    let false_pos = byol_encoder::Detection {
+        score: 0.8,
+        bbox_px: [30.0, 0.0, 40.0, 10.0],
+        corners_px: [[0.0; 2]; 4],
+    };
+    let on_tiny = byol_encoder::Detection {
+        score: 0.95,
+        bbox_px: [2.0, 50.0, 4.0, 52.0],
+        corners_px: [[0.0; 2]; 4],
+    };
+    let mut acc = MetricsAccumulator::new(det);
+    acc.add(&[hit, false_pos, on_tiny], &[a, b, tiny]);
+    let m = acc.finish();
+    // Two positives, one found; one false positive; the tiny one ignored.
+    assert_eq!(m.gates, 2);
+    assert!((m.precision - 0.5).abs() < 1e-9, "{m:?}");
+    assert!((m.recall - 0.5).abs() < 1e-9, "{m:?}");
+    // Ranked: hit (P 1, R 0.5), then the false positive: AP = 0.5.
+    assert!((m.ap50 - 0.5).abs() < 1e-9, "{m:?}");
+}

@@ -1,0 +1,104 @@
+//! A tiny seeded training run on synthetic gate images reduces the
+//! detection loss and reaches a useful AP, with and without BYOL; the same
+//! seed gives the same losses; a non-finite batch stops training with a
+//! typed error and leaves the weights untouched, as does a diverging run.
+
+mod common;
+
+use byol_encoder::{
+    DetectionConfig, EncoderConfig, EncoderError, TrainConfig, Trainer, evaluate_detection,
+};
+use gate_render::ImageBatch;
+
+fn run(byol: f64, steps: usize) -> (Vec<f32>, Trainer) {
+    let cfg = TrainConfig {
+        batch: 16,
+        byol_weight: byol,
+        lr: 1e-2,
+        ..Default::default()
+    };
+    let mut tr = Trainer::new(EncoderConfig::default(), cfg, steps, 5).expect("trainer");
+    let mut losses = Vec::new();
+    for k in 0..steps {
+        let (x, t) = common::synthetic(16, 100 + k as u64);
+        losses.push(tr.step(&x, &t).expect("step").detection);
+    }
+    (losses, tr)
+}
+
+fn mean(v: &[f32]) -> f32 {
+    v.iter().sum::<f32>() / v.len() as f32
+}
+
+#[test]
+fn detection_loss_falls_and_ap_rises() {
+    let (x, t) = common::synthetic(64, 999);
+    let bytes: Vec<u8> = x.iter().map(|v| (v * 255.0).round() as u8).collect();
+    let fresh = byol_encoder::Encoder::new(EncoderConfig::default(), 5).expect("encoder");
+    let untrained =
+        evaluate_detection(&fresh, &bytes, &t, &DetectionConfig::default(), 32).expect("eval");
+    for byol in [1.0, 0.0] {
+        let (losses, tr) = run(byol, 150);
+        let first = mean(&losses[..5]);
+        let last = mean(&losses[losses.len() - 5..]);
+        assert!(last < 0.5 * first, "byol {byol}: loss {first} -> {last}");
+        let m = evaluate_detection(tr.encoder(), &bytes, &t, &DetectionConfig::default(), 32)
+            .expect("eval");
+        assert!(
+            m.ap50 > 0.15 && m.ap50 > 5.0 * untrained.ap50,
+            "byol {byol}: AP50 {} on held-out synthetic gates (untrained {})",
+            m.ap50,
+            untrained.ap50
+        );
+    }
+}
+
+#[test]
+fn same_seed_same_losses() {
+    let (a, _) = run(1.0, 3);
+    let (b, _) = run(1.0, 3);
+    assert_eq!(a, b);
+}
+
+#[test]
+fn non_finite_pixels_are_refused() {
+    let (_, mut tr) = run(1.0, 1);
+    let (mut x, t) = common::synthetic(16, 1);
+    x[64 * 64 * 3 * 2 + 5] = f32::NAN;
+    match tr.step(&x, &t) {
+        Err(EncoderError::Images { got, .. }) => assert!(got.contains("image 2"), "{got}"),
+        other => panic!("NaN pixel accepted: {other:?}"),
+    }
+    assert!(tr.step(&x[..10], &t).is_err(), "short batch accepted");
+    assert_eq!(tr.steps(), 1);
+}
+
+#[test]
+fn diverging_training_stops_with_a_typed_error_before_the_bad_update() {
+    // An absurd learning rate blows the weights up within a few steps.
+    let cfg = TrainConfig {
+        batch: 8,
+        lr: 1e9,
+        ..Default::default()
+    };
+    let mut tr = Trainer::new(EncoderConfig::default(), cfg, 50, 0).expect("trainer");
+    let probe = ImageBatch::from_raw(1, 64, 64, vec![90; 64 * 64 * 3]).expect("probe");
+    for k in 0..50 {
+        let (x, t) = common::synthetic(8, k);
+        let before = tr.encoder().embed_vec(&probe).expect("embed");
+        match tr.step(&x, &t) {
+            Ok(_) => {}
+            Err(EncoderError::NonFiniteLoss { step, .. }) => {
+                assert_eq!(step, k as usize);
+                let after = tr.encoder().embed_vec(&probe).expect("embed");
+                assert_eq!(
+                    before.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    after.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+                );
+                return;
+            }
+            Err(e) => panic!("unexpected error {e}"),
+        }
+    }
+    panic!("lr 1e9 never produced a non-finite loss");
+}
