@@ -1,12 +1,14 @@
 //! Train the state-based teacher with PPO on one track.
 //!
-//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--progress center-line|gate-distance]`
+//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--progress center-line|gate-distance] [--after-gate-prob 0.3]`
 //!
 //! Trains `policy_tcn::MlpActorCritic` (43 → 128 → 128 → 4, ReLU) with the
 //! progress + perception-aware reward (the paper's teacher; `--no-perception`
 //! for the ablation; `--progress gate-distance` rewards the decrease of the
 //! distance to the target gate instead of the centre-line progress, which the
-//! Figure8 and Split-S teachers need), starting half of the episodes spread along the track.
+//! Figure8 and Split-S teachers need; `--after-gate-prob p` starts a share
+//! `p` of the episodes just after a random gate, flying on, which the Split-S
+//! teacher needs to learn what follows its stacked gates), starting half of the episodes spread along the track.
 //! Every `--eval-every` iterations (default 10) it runs the evaluation
 //! protocol (10 episodes, ±0.1 m start jitter) and keeps the best checkpoint
 //! (success first, then lap time) in `models/teacher-<track>.safetensors`
@@ -66,6 +68,7 @@ fn main() -> Result<()> {
         "eval-every",
         "no-perception",
         "progress",
+        "after-gate-prob",
         "out",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
@@ -83,6 +86,11 @@ fn main() -> Result<()> {
 
     let mut env_cfg = EnvConfig::for_track(track.clone());
     env_cfg.init.along_track_prob = 0.5;
+    env_cfg.init.after_gate_prob = flags.parse_or("after-gate-prob", 0.0)?;
+    if env_cfg.init.after_gate_prob > 0.0 {
+        // Share the curriculum starts between the two kinds.
+        env_cfg.init.along_track_prob = 0.5 * (1.0 - env_cfg.init.after_gate_prob).min(1.0);
+    }
     env_cfg.max_episode_s = 10.0;
     // In training, crossing the target gate's plane anywhere outside its
     // frame ends the episode: overshooting a gate must cost the crash

@@ -3,9 +3,9 @@
 //! The umbrella package of the workspace: it holds the user-facing programs
 //! in `examples/` and the end-to-end tests in `tests/`, and this small
 //! library of helpers they share (plots, command-line flags, result files).
-//! The reusable pieces live in the crates: [`quad_dynamics`] (physics) and,
-//! as they land, `gate-render`, `race-env`, `byol-encoder`, `policy-tcn` and
-//! `ppo`.
+//! The reusable pieces live in the crates: `quad-dynamics` (physics),
+//! `gate-render` (camera), `race-env` (tracks, rules, evaluation),
+//! `byol-encoder` (image encoder), `policy-tcn` (networks) and `ppo`.
 
 pub mod cli;
 
@@ -16,5 +16,6 @@ pub mod cli;
 pub type ExampleAllocator = mimalloc::MiMalloc;
 pub mod manifest;
 pub mod plot;
+pub mod rollout;
 
 pub use quad_dynamics;

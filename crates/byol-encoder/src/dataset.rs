@@ -199,6 +199,12 @@ impl ShardWriter {
         Ok(())
     }
 
+    /// The manifest so far (to fill in descriptions before
+    /// [`ShardWriter::finish`]).
+    pub fn manifest_mut(&mut self) -> &mut DatasetManifest {
+        &mut self.manifest
+    }
+
     /// Writes `manifest.json` and returns the manifest.
     pub fn finish(self) -> Result<DatasetManifest> {
         let p = self.dir.join("manifest.json");

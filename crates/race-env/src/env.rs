@@ -192,6 +192,11 @@ pub struct InitConfig {
     /// gate-to-gate segment, hovering and facing the next gate (training
     /// curriculum; default: 0).
     pub along_track_prob: f32,
+    /// Probability of starting instead just after a random gate (0.3–1.5 m
+    /// past it, on its traversal axis), flying on through it at 0–4 m/s,
+    /// with the next gate as the target (training curriculum for tracks
+    /// whose hard part is what follows a gate, like Split-S; default: 0).
+    pub after_gate_prob: f32,
 }
 
 impl Default for InitConfig {
@@ -199,6 +204,7 @@ impl Default for InitConfig {
         Self {
             jitter_m: 0.1,
             along_track_prob: 0.0,
+            after_gate_prob: 0.0,
         }
     }
 }
@@ -296,12 +302,14 @@ impl EnvConfig {
         }
         if !(self.init.jitter_m.is_finite()
             && self.init.jitter_m >= 0.0
-            && (0.0..=1.0).contains(&self.init.along_track_prob))
+            && (0.0..=1.0).contains(&self.init.along_track_prob)
+            && (0.0..=1.0).contains(&self.init.after_gate_prob)
+            && self.init.along_track_prob + self.init.after_gate_prob <= 1.0)
         {
             return bad(
                 "init",
                 format!(
-                    "jitter_m >= 0 and along_track_prob in [0, 1], got {:?}",
+                    "jitter_m >= 0, along_track_prob and after_gate_prob in [0, 1] with a sum <= 1, got {:?}",
                     self.init
                 ),
             );
@@ -576,9 +584,21 @@ impl Shared {
             }
         };
         let mut passed = 0usize;
-        let (pos, yaw) = if cfg.init.along_track_prob > 0.0
-            && e.rng.random::<f32>() < cfg.init.along_track_prob
-        {
+        let mut speed = 0.0f32;
+        let u: f32 = if cfg.init.along_track_prob > 0.0 || cfg.init.after_gate_prob > 0.0 {
+            e.rng.random()
+        } else {
+            1.0
+        };
+        let (pos, yaw) = if u < cfg.init.after_gate_prob && n > 1 {
+            // Just through gate k−1, flying on, target gate k (k ≥ 1).
+            passed = e.rng.random_range(1..n);
+            let g = &self.gates[passed - 1];
+            let axis = g.pose.rotation * Vec3::X;
+            let p = g.pose.position + axis * e.rng.random_range(0.3..1.5f32);
+            speed = e.rng.random_range(0.0..4.0f32);
+            (p, axis.y.atan2(axis.x))
+        } else if u < cfg.init.after_gate_prob + cfg.init.along_track_prob {
             // Hover somewhere on a random segment, facing its target gate.
             passed = e.rng.random_range(0..n);
             let (a, b) = self.segment(passed);
@@ -601,6 +621,10 @@ impl Shared {
             p = pos;
         }
         e.quad = self.model.hover_state(p.as_dvec3(), yaw as f64);
+        if speed > 0.0 {
+            let axis = Vec3::new(yaw.cos(), yaw.sin(), 0.0);
+            e.quad.vel_world = (axis * speed).as_dvec3();
+        }
         e.time_s = 0.0;
         e.steps = 0;
         e.passed = passed;

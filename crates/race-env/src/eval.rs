@@ -18,7 +18,8 @@ use crate::policy::{Policy, PolicyInput, Privileged};
 pub struct EvalConfig {
     /// The environment (track, airframe, camera, state noise, drift). Its
     /// `init.jitter_m` is the start jitter (default: 0.1 m);
-    /// `init.along_track_prob` is ignored (episodes start at the start).
+    /// `init.along_track_prob` and `init.after_gate_prob` are ignored
+    /// (episodes start at the start).
     pub env: EnvConfig,
     /// Number of episodes (default: 10).
     pub episodes: usize,
@@ -200,6 +201,7 @@ pub fn evaluate_with_renderer(
     }
     let mut env_cfg = cfg.env.clone();
     env_cfg.init.along_track_prob = 0.0;
+    env_cfg.init.after_gate_prob = 0.0;
     let n = cfg.episodes;
     let mut env = RaceVecEnv::new(env_cfg, n, cfg.seed)?;
     if policy.needs_images() {

@@ -1,0 +1,130 @@
+//! The paper's drift experiment: the state-based teacher's success rate as
+//! simulated VIO position drift grows.
+//!
+//! `cargo run --release --example drift_sweep [-- --track circle|figure8|splits] [--episodes 10] [--levels 0,0.05,0.1,0.2,0.3,0.5,0.75,1.0]`
+//!
+//! For each drift rate (m/s) it runs the evaluation protocol (10 episodes,
+//! ±0.1 m start jitter) with `Disturbances::position_drift_m_s` set: the
+//! position the teacher observes walks away from the truth at that rate, in
+//! a random direction per episode, as a visual-inertial odometry estimate
+//! does. Prints the table and writes `results/drift-<track>.json` and
+//! `results/drift-<track>.png` (success rate and lap time against drift).
+//! Flies the shipped teacher (`models/teacher-<track>.safetensors`); a few
+//! seconds after the build.
+
+#[global_allocator]
+static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+
+use anyhow::{Context, Result};
+use policy_tcn::MlpActorCritic;
+use race_env::{EvalConfig, EvalReport, Track, evaluate};
+use serde::Serialize;
+use vision_racing::cli::Flags;
+use vision_racing::manifest::{command_line, git_revision, write_json};
+use vision_racing::plot::{Panel, Series, line_panels};
+
+#[derive(Serialize)]
+struct Row {
+    drift_m_s: f32,
+    success_rate: f64,
+    report: EvalReport,
+}
+
+#[derive(Serialize)]
+struct Sweep {
+    command: String,
+    git_revision: String,
+    track: String,
+    policy: String,
+    rows: Vec<Row>,
+}
+
+fn main() -> Result<()> {
+    let flags = Flags::parse(&["track", "episodes", "levels", "seed"])?;
+    let track = Track::load(flags.get("track").unwrap_or("circle"))?;
+    let episodes: usize = flags.parse_or("episodes", 10)?;
+    let seed: u64 = flags.parse_or("seed", 0)?;
+    let levels: Vec<f32> = flags
+        .get("levels")
+        .unwrap_or("0,0.05,0.1,0.2,0.3,0.5,0.75,1.0")
+        .split(',')
+        .map(|s| {
+            s.trim()
+                .parse::<f32>()
+                .with_context(|| format!("--levels: `{s}` is not a number"))
+        })
+        .collect::<Result<_>>()?;
+    if let Some(bad) = levels.iter().find(|l| !(l.is_finite() && **l >= 0.0)) {
+        anyhow::bail!("--levels: drift rates must be finite and >= 0, got {bad}");
+    }
+    let weights = format!("models/teacher-{}.safetensors", track.name);
+    let mut teacher = MlpActorCritic::load(&weights)
+        .with_context(|| format!("no shipped teacher for `{}` ({weights})", track.name))?;
+    println!("| drift (m/s) | success | lap time (s) |\n|---|---|---|");
+    let mut rows = Vec::new();
+    for &d in &levels {
+        let mut cfg = EvalConfig::for_track(track.clone());
+        cfg.episodes = episodes;
+        cfg.seed = seed;
+        cfg.env.disturbances.position_drift_m_s = d;
+        let report = evaluate(&mut teacher, &cfg)?;
+        let rate = report.successes as f64 / report.episodes as f64;
+        println!(
+            "| {d:.2} | {}/{} | {} |",
+            report.successes,
+            report.episodes,
+            report.lap_time_mean_s.map_or("–".into(), |l| format!(
+                "{l:.2} ± {:.2}",
+                report.lap_time_std_s.unwrap_or(0.0)
+            ))
+        );
+        rows.push(Row {
+            drift_m_s: d,
+            success_rate: rate,
+            report,
+        });
+    }
+    let png = format!("results/drift-{}.png", track.name);
+    line_panels(
+        &png,
+        &[
+            Panel {
+                title: format!("teacher on {}: success rate vs position drift", track.name),
+                x_label: "drift (m/s)".into(),
+                y_label: "success rate".into(),
+                series: vec![Series::new(
+                    "state-based teacher",
+                    rows.iter()
+                        .map(|r| (r.drift_m_s as f64, r.success_rate))
+                        .collect(),
+                )],
+            },
+            Panel {
+                title: "lap time of the successful episodes".into(),
+                x_label: "drift (m/s)".into(),
+                y_label: "lap time (s)".into(),
+                series: vec![Series::new(
+                    "state-based teacher",
+                    rows.iter()
+                        .filter_map(|r| r.report.lap_time_mean_s.map(|l| (r.drift_m_s as f64, l)))
+                        .collect(),
+                )],
+            },
+        ],
+        800,
+        700,
+    )?;
+    let json = format!("results/drift-{}.json", track.name);
+    write_json(
+        &json,
+        &Sweep {
+            command: command_line(),
+            git_revision: git_revision(),
+            track: track.name.clone(),
+            policy: weights,
+            rows,
+        },
+    )?;
+    println!("wrote {json}, {png}");
+    Ok(())
+}
