@@ -189,7 +189,7 @@ fn main() -> Result<()> {
             t0.elapsed().as_secs_f64()
         )?;
         csv.flush()?;
-        bar.println(format!(
+        let line = format!(
             "epoch {}: det {:.3} byol {:.3} | held-out AP50 {:.3} P {:.3} R {:.3} corner err {:.2} px | {ips:.0} img/s",
             epoch + 1,
             sum.detection / k,
@@ -198,7 +198,12 @@ fn main() -> Result<()> {
             m.precision,
             m.recall,
             m.corner_error_px
-        ));
+        );
+        if bar.is_hidden() {
+            println!("{line}");
+        } else {
+            bar.println(line);
+        }
         trainer.encoder().save(&out)?;
         let manifest = Manifest {
             command: command_line(),

@@ -6,7 +6,7 @@
 //! neck (top-down, FPN-like): N5 = 1×1(C5); N4 = 3×3(1×1(C4) + up(N5)); N3 = 3×3(1×1(C3) + up(N4))
 //! head: one 1×1 convolution per scale → [N, h, w, 13]
 //!       (objectness logit, box dx dy ln w ln h, four corners' dx dy)
-//! embedding z: each head output average-pooled to a g×g grid, concatenated,
+//! embedding z: each head output (objectness as a probability) average-pooled to a g×g grid, concatenated,
 //!       l2-normalised: D = 3 · 13 · g² (156 with the default g = 2)
 //! ```
 //!
@@ -214,13 +214,19 @@ impl GateEncoder {
         })
     }
 
-    /// The embedding z of head outputs: each scale average-pooled to a
-    /// `g×g` grid, concatenated, l2-normalised, `[N, D]`.
+    /// The embedding z of head outputs: each scale (objectness through the
+    /// sigmoid) average-pooled to a `g×g` grid, concatenated, l2-normalised,
+    /// `[N, D]`.
     pub fn embedding(&self, heads: &HeadOutputs) -> Result<Tensor> {
         let g = self.cfg.pool_grid;
         let mut parts = Vec::with_capacity(LEVELS);
         for t in &heads.levels {
             let (n, h, w, c) = t.dims4()?;
+            // Objectness as a probability (as YOLO's detect layer does):
+            // the logits of the many empty cells sit near the prior's −4.6
+            // and would otherwise dominate the direction of z.
+            let obj = candle_nn::ops::sigmoid(&t.narrow(3, 0, 1)?)?;
+            let t = Tensor::cat(&[obj, t.narrow(3, 1, c - 1)?], 3)?;
             let pooled = t
                 .reshape((n, g, h / g, g, w / g, c))?
                 .mean(4)?

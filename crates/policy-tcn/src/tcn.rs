@@ -1,0 +1,500 @@
+//! The vision student: a temporal convolutional network (Bai et al. 2018)
+//! over the last `history` steps of `[z_t, s̄_t]`, and an MLP head.
+//!
+//! ```text
+//! [z_t, s̄_t] (embedding ⊕ partial state), normalised (running mean/std)
+//!   → H×C window, zero before the episode start
+//!   → residual blocks, one per dilation d:
+//!        relu(causal_conv_k,d) → relu(causal_conv_k,d) → + (1×1 projection of) the input → relu
+//!   → last time step → linear → e_t  (size of the teacher's latent ē_t)
+//!   → MLP head → action (the teacher's normalised action)
+//! ```
+//!
+//! Causal convolutions pad `(k − 1)·d` zeros on the past side only, so the
+//! output at step t depends on inputs at steps ≤ t. The receptive field is
+//! `1 + 2·(k − 1)·Σd` steps ([`TcnConfig::receptive_field`]).
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use candle_core::{DType, Device, Module, Tensor, Var};
+use candle_nn::{Linear, VarBuilder, VarMap};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{PolicyError, Result};
+use crate::normalizer::RunningNorm;
+
+/// Architecture of a [`TcnStudent`].
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TcnConfig {
+    /// Size of the image embedding z (default: 156, `byol_encoder`'s).
+    pub embedding_dim: usize,
+    /// Size of the partial state s̄ (default: 15, `race_env::STUDENT_STATE_DIM`).
+    pub state_dim: usize,
+    /// Steps of history the network reads (default: 16).
+    pub history: usize,
+    /// Channels of the residual blocks (default: 64).
+    pub channels: usize,
+    /// Kernel size of the causal convolutions (default: 3).
+    pub kernel_size: usize,
+    /// Dilation of each residual block (default: 1, 2, 4).
+    pub dilations: Vec<usize>,
+    /// Size of the TCN output e_t, the teacher's latent size (default: 128).
+    pub latent_dim: usize,
+    /// Hidden layers of the action head (default: one of 128).
+    pub head_hidden: Vec<usize>,
+    /// Action size (default: 4).
+    pub action_dim: usize,
+}
+
+impl Default for TcnConfig {
+    fn default() -> Self {
+        Self {
+            embedding_dim: 156,
+            state_dim: 15,
+            history: 16,
+            channels: 64,
+            kernel_size: 3,
+            dilations: vec![1, 2, 4],
+            latent_dim: 128,
+            head_hidden: vec![128],
+            action_dim: 4,
+        }
+    }
+}
+
+impl TcnConfig {
+    /// Floats per time step, `embedding_dim + state_dim`.
+    pub fn input_dim(&self) -> usize {
+        self.embedding_dim + self.state_dim
+    }
+
+    /// Steps of the past that can affect the output: `1 + 2(k − 1)Σd`.
+    pub fn receptive_field(&self) -> usize {
+        1 + 2 * (self.kernel_size.saturating_sub(1)) * self.dilations.iter().sum::<usize>()
+    }
+
+    /// Checks every field, naming the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |f: &str, r: String| Err(PolicyError::Config(format!("TcnConfig.{f}: {r}")));
+        if self.embedding_dim + self.state_dim == 0 {
+            return bad(
+                "embedding_dim",
+                "embedding_dim + state_dim must be > 0".into(),
+            );
+        }
+        if self.history == 0 {
+            return bad("history", "must be > 0".into());
+        }
+        if self.channels == 0 || self.latent_dim == 0 || self.action_dim == 0 {
+            return bad(
+                "channels",
+                "channels, latent_dim and action_dim must be > 0".into(),
+            );
+        }
+        if self.kernel_size == 0 {
+            return bad("kernel_size", "must be > 0".into());
+        }
+        if self.dilations.is_empty() || self.dilations.contains(&0) {
+            return bad(
+                "dilations",
+                format!("need at least one, all > 0, got {:?}", self.dilations),
+            );
+        }
+        if self.head_hidden.contains(&0) {
+            return bad(
+                "head_hidden",
+                format!("sizes must be > 0, got {:?}", self.head_hidden),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// A causal dilated 1-D convolution over `[B, C, T]`.
+#[derive(Clone, Debug)]
+struct CausalConv {
+    weight: Tensor,
+    bias: Tensor,
+    dilation: usize,
+    k: usize,
+}
+
+impl CausalConv {
+    fn new(c_in: usize, c_out: usize, k: usize, dilation: usize, vb: VarBuilder) -> Result<Self> {
+        let weight = vb.get((c_out, c_in, k), "weight")?;
+        let bias = vb.get(c_out, "bias")?;
+        Ok(Self {
+            weight,
+            bias,
+            dilation,
+            k,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let pad = (self.k - 1) * self.dilation;
+        let x = if pad > 0 {
+            x.pad_with_zeros(2, pad, 0)?
+        } else {
+            x.clone()
+        };
+        let y = x.conv1d(&self.weight, 0, 1, self.dilation, 1)?;
+        Ok(y.broadcast_add(&self.bias.reshape((1, (), 1))?)?)
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Block {
+    conv1: CausalConv,
+    conv2: CausalConv,
+    proj: Option<CausalConv>,
+}
+
+/// Output of the student network for a batch.
+#[derive(Clone, Debug)]
+pub struct StudentOutput {
+    /// TCN output e_t, `[B, latent_dim]` (matched to the teacher's ē_t).
+    pub latent: Tensor,
+    /// Action, `[B, action_dim]`.
+    pub action: Tensor,
+}
+
+/// The student network with its weights and input normalisation.
+pub struct TcnStudent {
+    cfg: TcnConfig,
+    varmap: VarMap,
+    blocks: Vec<Block>,
+    to_latent: Linear,
+    head: Vec<Linear>,
+    head_out: Linear,
+    /// Running statistics of the per-step inputs `[z, s̄]`, part of the model.
+    pub norm: RunningNorm,
+    device: Device,
+}
+
+impl std::fmt::Debug for TcnStudent {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TcnStudent")
+            .field("cfg", &self.cfg)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Re-initialises `varmap` from `seed` (candle's CPU initialisers cannot be
+/// seeded): weights Kaiming-normal over their fan-in (all dimensions but the
+/// first), biases zero, in name order.
+pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
+    use rand::SeedableRng;
+    use rand_distr::Distribution;
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?;
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
+    for name in names {
+        let var = &data[name];
+        let dims = var.dims().to_vec();
+        let count: usize = dims.iter().product();
+        let values: Vec<f32> = if name.ends_with("weight") && dims.len() >= 2 {
+            let fan_in: usize = dims[1..].iter().product();
+            let normal = rand_distr::Normal::new(0.0f32, (2.0 / fan_in.max(1) as f32).sqrt())
+                .map_err(|e| PolicyError::Config(e.to_string()))?;
+            (0..count).map(|_| normal.sample(&mut rng)).collect()
+        } else {
+            vec![0.0; count]
+        };
+        var.set(&Tensor::from_vec(values, dims, var.device())?)?;
+    }
+    Ok(())
+}
+
+impl TcnStudent {
+    /// A freshly initialised student on the CPU, weights drawn from `seed`.
+    pub fn new(cfg: TcnConfig, seed: u64) -> Result<Self> {
+        cfg.validate()?;
+        let device = Device::Cpu;
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
+        let (k, c) = (cfg.kernel_size, cfg.channels);
+        let mut blocks = Vec::new();
+        let mut c_in = cfg.input_dim();
+        for (i, &d) in cfg.dilations.iter().enumerate() {
+            let bvb = vb.pp(format!("tcn.{i}"));
+            blocks.push(Block {
+                conv1: CausalConv::new(c_in, c, k, d, bvb.pp("conv1"))?,
+                conv2: CausalConv::new(c, c, k, d, bvb.pp("conv2"))?,
+                proj: if c_in != c {
+                    Some(CausalConv::new(c_in, c, 1, 1, bvb.pp("proj"))?)
+                } else {
+                    None
+                },
+            });
+            c_in = c;
+        }
+        let to_latent = candle_nn::linear(c, cfg.latent_dim, vb.pp("latent"))?;
+        let mut head = Vec::new();
+        let mut d = cfg.latent_dim;
+        for (i, &h) in cfg.head_hidden.iter().enumerate() {
+            head.push(candle_nn::linear(d, h, vb.pp(format!("head.{i}")))?);
+            d = h;
+        }
+        let head_out = candle_nn::linear(d, cfg.action_dim, vb.pp("head.out"))?;
+        seeded_init(&varmap, seed)?;
+        let norm = RunningNorm::new(cfg.input_dim());
+        Ok(Self {
+            cfg,
+            varmap,
+            blocks,
+            to_latent,
+            head,
+            head_out,
+            norm,
+            device,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &TcnConfig {
+        &self.cfg
+    }
+
+    /// The trainable variables.
+    pub fn vars(&self) -> Vec<Var> {
+        self.varmap.all_vars()
+    }
+
+    /// The device.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Normalises raw windows `[B × history × input_dim]` (zero rows, the
+    /// padding before an episode start, stay zero) into a `[B, H, C]` tensor.
+    pub fn normalized_windows(&self, windows: &[f32]) -> Result<Tensor> {
+        let c = self.cfg.input_dim();
+        let h = self.cfg.history;
+        if windows.is_empty() || !windows.len().is_multiple_of(h * c) {
+            return Err(PolicyError::Shape {
+                what: "student input windows".into(),
+                expected: format!("a non-empty multiple of history × input_dim = {h} × {c}"),
+                got: format!("{} floats", windows.len()),
+            });
+        }
+        let mut out = Vec::with_capacity(windows.len());
+        for row in windows.chunks_exact(c) {
+            if row.iter().all(|v| *v == 0.0) {
+                out.extend_from_slice(row);
+            } else {
+                out.extend(self.norm.normalize(row));
+            }
+        }
+        let b = windows.len() / (h * c);
+        Ok(Tensor::from_vec(out, (b, h, c), &self.device)?)
+    }
+
+    /// Runs the network on normalised windows `[B, H, C]`; also returns the
+    /// TCN features of every step `[B, channels, H]` (for tests of causality).
+    pub fn forward_all(&self, x: &Tensor) -> Result<(StudentOutput, Tensor)> {
+        let (_, h, c) = x.dims3()?;
+        if c != self.cfg.input_dim() {
+            return Err(PolicyError::Shape {
+                what: "student input".into(),
+                expected: format!(
+                    "{} floats per step (embedding {} + state {})",
+                    self.cfg.input_dim(),
+                    self.cfg.embedding_dim,
+                    self.cfg.state_dim
+                ),
+                got: format!("{c}"),
+            });
+        }
+        let mut y = x.transpose(1, 2)?.contiguous()?;
+        for b in &self.blocks {
+            let r = match &b.proj {
+                Some(p) => p.forward(&y)?,
+                None => y.clone(),
+            };
+            let z = b.conv1.forward(&y)?.relu()?;
+            let z = b.conv2.forward(&z)?.relu()?;
+            y = (z + r)?.relu()?;
+        }
+        let last = y.narrow(2, h - 1, 1)?.squeeze(2)?;
+        let latent = self.to_latent.forward(&last)?;
+        let mut a = latent.clone();
+        for l in &self.head {
+            a = l.forward(&a)?.relu()?;
+        }
+        let action = self.head_out.forward(&a)?;
+        Ok((StudentOutput { latent, action }, y))
+    }
+
+    /// Runs the network on normalised windows `[B, H, C]`.
+    pub fn forward(&self, x: &Tensor) -> Result<StudentOutput> {
+        Ok(self.forward_all(x)?.0)
+    }
+
+    /// Saves weights and normalisation to `path` (safetensors) and the
+    /// configuration to `path` with extension `json`.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        let path = path.as_ref();
+        let io = |p: &Path, e: std::io::Error| PolicyError::Io {
+            path: p.display().to_string(),
+            message: e.to_string(),
+        };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+        }
+        let mut tensors: HashMap<String, Tensor> = HashMap::new();
+        for (name, var) in self
+            .varmap
+            .data()
+            .lock()
+            .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?
+            .iter()
+        {
+            tensors.insert(name.clone(), var.as_tensor().clone());
+        }
+        for (name, t) in self.norm.to_tensors(&self.device)? {
+            tensors.insert(name, t);
+        }
+        candle_core::safetensors::save(&tensors, path)?;
+        let json = serde_json::to_string_pretty(&self.cfg)
+            .map_err(|e| PolicyError::Config(e.to_string()))?;
+        let cfg_path = path.with_extension("json");
+        std::fs::write(&cfg_path, json).map_err(|e| io(&cfg_path, e))?;
+        Ok(())
+    }
+
+    /// Loads a student saved by [`TcnStudent::save`]; a missing tensor or
+    /// one whose shape disagrees with the configuration is a typed error
+    /// naming it.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let cfg_path = path.with_extension("json");
+        let text = std::fs::read_to_string(&cfg_path).map_err(|e| PolicyError::Io {
+            path: cfg_path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let cfg: TcnConfig = serde_json::from_str(&text)
+            .map_err(|e| PolicyError::Config(format!("{}: {e}", cfg_path.display())))?;
+        let mut model = Self::new(cfg, 0)?;
+        let tensors =
+            candle_core::safetensors::load(path, &model.device).map_err(|e| PolicyError::Io {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            })?;
+        {
+            let data = model
+                .varmap
+                .data()
+                .lock()
+                .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?;
+            for (name, var) in data.iter() {
+                let t = tensors
+                    .get(name)
+                    .ok_or_else(|| PolicyError::MissingTensor {
+                        name: name.clone(),
+                        path: path.display().to_string(),
+                    })?;
+                if t.dims() != var.dims() {
+                    return Err(PolicyError::TensorShape {
+                        name: name.clone(),
+                        expected: var.dims().to_vec(),
+                        got: t.dims().to_vec(),
+                    });
+                }
+                var.set(&t.to_dtype(DType::F32)?)?;
+            }
+        }
+        model.norm = RunningNorm::from_tensors(&tensors, model.cfg.input_dim(), path)?;
+        Ok(model)
+    }
+}
+
+/// The imitation loss `L = L_A + λ·L_E`: mean squared error of the action
+/// and, weighted by `lambda`, of the TCN output against the teacher's
+/// latent. Returns `(L, L_A, L_E)`.
+pub fn imitation_loss(
+    out: &StudentOutput,
+    teacher_action: &Tensor,
+    teacher_latent: &Tensor,
+    lambda: f64,
+) -> Result<(Tensor, Tensor, Tensor)> {
+    let la = (&out.action - teacher_action)?.sqr()?.mean_all()?;
+    let le = (&out.latent - teacher_latent)?.sqr()?.mean_all()?;
+    let total = (&la + (&le * lambda)?)?;
+    Ok((total, la, le))
+}
+
+/// Per-env histories of `[z, s̄]` steps, oldest first, at most `history`
+/// long; windows are zero-padded before the episode start.
+#[derive(Clone, Debug)]
+pub struct StepHistory {
+    history: usize,
+    dim: usize,
+    steps: Vec<std::collections::VecDeque<Vec<f32>>>,
+}
+
+impl StepHistory {
+    /// Empty histories for `n` envs.
+    pub fn new(n: usize, history: usize, dim: usize) -> Self {
+        Self {
+            history,
+            dim,
+            steps: vec![std::collections::VecDeque::with_capacity(history); n],
+        }
+    }
+
+    /// Number of envs.
+    pub fn len(&self) -> usize {
+        self.steps.len()
+    }
+
+    /// No envs.
+    pub fn is_empty(&self) -> bool {
+        self.steps.is_empty()
+    }
+
+    /// Steps currently held for env `i`.
+    pub fn held(&self, i: usize) -> usize {
+        self.steps[i].len()
+    }
+
+    /// Forgets env `i`'s past (a new episode).
+    pub fn reset(&mut self, i: usize) {
+        self.steps[i].clear();
+    }
+
+    /// Appends one step for env `i`.
+    pub fn push(&mut self, i: usize, step: &[f32]) {
+        let q = &mut self.steps[i];
+        if q.len() == self.history {
+            q.pop_front();
+        }
+        q.push_back(step.to_vec());
+    }
+
+    /// Writes env `i`'s window (`history × dim`, zeros first) into `out`.
+    pub fn window_into(&self, i: usize, out: &mut [f32]) {
+        let q = &self.steps[i];
+        let pad = self.history - q.len();
+        out[..pad * self.dim].fill(0.0);
+        for (k, s) in q.iter().enumerate() {
+            out[(pad + k) * self.dim..(pad + k + 1) * self.dim].copy_from_slice(s);
+        }
+    }
+
+    /// All windows, `[n × history × dim]`.
+    pub fn windows(&self) -> Vec<f32> {
+        let w = self.history * self.dim;
+        let mut out = vec![0.0; self.len() * w];
+        for i in 0..self.len() {
+            self.window_into(i, &mut out[i * w..(i + 1) * w]);
+        }
+        out
+    }
+}
