@@ -1,62 +1,112 @@
 //! The main job: fly the shipped policy through the evaluation protocol.
 //!
-//! `cargo run --release --example race [-- --track circle|figure8|splits] [--policy teacher|baseline] [--episodes 10] [--seed 0]`
+//! `cargo run --release --example race [-- --track circle|figure8|splits] [--policy student|teacher|baseline] [--episodes 10] [--seed 0] [--no-gif]`
 //!
-//! Loads `models/teacher-<track>.safetensors` (trained by `train_teacher`,
-//! shipped with the repository) and runs the paper's protocol (10 episodes,
-//! ±0.1 m start jitter). `--policy baseline` flies the non-learned
-//! gate-to-gate controller instead; when no teacher is shipped for the track
-//! the example says so and flies the baseline. Prints the markdown table,
-//! writes `results/race-<track>.json` and `results/race-<track>.png` (top
-//! and side views of the trajectories with the gates). About a second after
-//! the build.
+//! By default flies the shipped vision student
+//! (`models/student-<track>.safetensors` with the frozen encoder its
+//! manifest names, `models/encoder.safetensors` by default): the camera is
+//! rendered for every env at every control step, embedded, and the TCN acts
+//! on the history of embeddings and partial state (no position, no gates).
+//! When no student is shipped for the track it says so and flies the
+//! teacher. `--policy teacher` flies the state-based teacher
+//! (`models/teacher-<track>.safetensors`), `--policy baseline` the
+//! non-learned gate-to-gate controller. Runs the paper's protocol (10
+//! episodes, ±0.1 m start jitter), prints the markdown table, writes
+//! `results/race-<track>.json`, `results/race-<track>.png` (top and side
+//! views with the gates) and `results/race-<track>.gif` (one flight: the
+//! first-person camera beside a top view). A few seconds after the build.
 
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
 
-use anyhow::{Result, bail};
-use policy_tcn::MlpActorCritic;
-use race_env::{BaselinePolicy, EvalConfig, Policy, Track, evaluate};
+use anyhow::{Context, Result, bail};
+use byol_encoder::Encoder;
+use gate_render::{RenderSettings, Renderer, RendererConfig};
+use policy_tcn::{MlpActorCritic, TcnStudent, VisionStudent};
+use race_env::{BaselinePolicy, EvalConfig, Policy, Track, evaluate_with_renderer};
 use vision_racing::cli::Flags;
+use vision_racing::flight::{flight_gif, record_flight};
 use vision_racing::plot::report_outputs;
 
+fn load_student(track: &Track) -> Result<Option<VisionStudent>> {
+    let path = format!("models/student-{}.safetensors", track.name);
+    if !std::path::Path::new(&path).exists() {
+        return Ok(None);
+    }
+    let manifest = path.replace(".safetensors", "-manifest.json");
+    let enc_path = std::fs::read_to_string(&manifest)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["encoder"].as_str().map(String::from))
+        .unwrap_or_else(|| "models/encoder.safetensors".into());
+    let tcn = TcnStudent::load(&path).with_context(|| format!("loading {path}"))?;
+    let encoder = Encoder::load(&enc_path).with_context(|| format!("loading {enc_path}"))?;
+    println!("policy: vision student from {path} (encoder {enc_path})");
+    Ok(Some(VisionStudent::new(tcn, encoder)?))
+}
+
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["track", "policy", "episodes", "seed"])?;
+    let flags = Flags::parse(&["track", "policy", "episodes", "seed", "no-gif"])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let mut cfg = EvalConfig::for_track(track.clone());
     cfg.episodes = flags.parse_or("episodes", 10usize)?;
     cfg.seed = flags.parse_or("seed", 0u64)?;
     cfg.record_trajectories = true;
-    let which = flags.get("policy").unwrap_or("teacher");
+    let which = flags.get("policy").unwrap_or("student");
     let weights = format!("models/teacher-{}.safetensors", track.name);
-    let mut policy: Box<dyn Policy> = match which {
-        "teacher" if std::path::Path::new(&weights).exists() => {
+    let baseline = || BaselinePolicy::new(&track, &cfg.env.airframe, Default::default());
+    let teacher = || -> Result<Box<dyn Policy>> {
+        if std::path::Path::new(&weights).exists() {
             println!("policy: teacher from {weights}");
-            Box::new(MlpActorCritic::load(&weights)?)
-        }
-        "teacher" => {
+            Ok(Box::new(MlpActorCritic::load(&weights)?))
+        } else {
             println!(
                 "no trained teacher shipped for `{}` ({weights} missing): flying the baseline controller",
                 track.name
             );
-            Box::new(BaselinePolicy::new(
-                &track,
-                &cfg.env.airframe,
-                Default::default(),
-            )?)
+            Ok(Box::new(baseline()?))
         }
-        "baseline" => Box::new(BaselinePolicy::new(
-            &track,
-            &cfg.env.airframe,
-            Default::default(),
-        )?),
-        other => bail!("unknown --policy `{other}` (teacher or baseline)"),
     };
-    let mut report = evaluate(policy.as_mut(), &cfg)?;
+    let mut policy: Box<dyn Policy> = match which {
+        "student" => match load_student(&track)? {
+            Some(s) => Box::new(s),
+            None => {
+                println!(
+                    "no vision student shipped for `{}`: flying the teacher",
+                    track.name
+                );
+                teacher()?
+            }
+        },
+        "teacher" => teacher()?,
+        "baseline" => Box::new(baseline()?),
+        other => bail!("unknown --policy `{other}` (student, teacher or baseline)"),
+    };
+    let mut renderer = Renderer::new(RendererConfig::default())?;
+    let mut report = evaluate_with_renderer(policy.as_mut(), &cfg, Some(&mut renderer))?;
     report_outputs(
         &track,
         &mut report,
         &format!("results/race-{}.png", track.name),
         &format!("results/race-{}.json", track.name),
-    )
+    )?;
+    if !flags.has("no-gif") {
+        let steps = (cfg.env.max_episode_s.min(20.0) / cfg.env.dt_s) as usize;
+        let flight = record_flight(
+            policy.as_mut(),
+            &cfg.env,
+            &mut renderer,
+            &RenderSettings::default(),
+            cfg.seed,
+            steps,
+        )?;
+        let gif = format!("results/race-{}.gif", track.name);
+        flight_gif(&gif, &track, &flight, 3, cfg.env.dt_s)?;
+        println!(
+            "wrote {gif} ({} control steps, {})",
+            flight.frames.len(),
+            flight.end
+        );
+    }
+    Ok(())
 }

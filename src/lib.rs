@@ -8,6 +8,7 @@
 //! `byol-encoder` (image encoder), `policy-tcn` (networks) and `ppo`.
 
 pub mod cli;
+pub mod flight;
 
 /// The global allocator for the examples. candle allocates a fresh buffer
 /// for every tensor op; with glibc's malloc, large buffers are mmapped and

@@ -37,6 +37,17 @@ pub enum PolicyError {
         /// Shape in the file.
         got: Vec<usize>,
     },
+    /// Two parts that must agree do not (a student checkpoint and its
+    /// encoder or env).
+    #[error("incompatible {what}: student has {student}, but {other}")]
+    Incompatible {
+        /// What disagrees.
+        what: String,
+        /// The student's side.
+        student: String,
+        /// The other side.
+        other: String,
+    },
     /// A file could not be read or written.
     #[error("I/O error on `{path}`: {message}")]
     Io {

@@ -1,11 +1,15 @@
 #![doc = include_str!("../README.md")]
 
+pub mod dagger;
 pub mod error;
 pub mod mlp;
 pub mod normalizer;
+pub mod student;
 pub mod tcn;
 
+pub use dagger::{Dagger, DaggerConfig, RoundStats};
 pub use error::{PolicyError, Result};
 pub use mlp::{Activation, ActorCriticOutput, MlpActorCritic, MlpConfig};
 pub use normalizer::RunningNorm;
+pub use student::VisionStudent;
 pub use tcn::{StepHistory, StudentOutput, TcnConfig, TcnStudent, imitation_loss};

@@ -1,0 +1,391 @@
+//! DAgger-style distillation of the state-based teacher into the vision
+//! student.
+//!
+//! Each round rolls out `envs` environments for `steps_per_round` control
+//! steps with the camera rendered every step. The action executed in an
+//! env is the teacher's with probability β and the student's otherwise (β
+//! falls linearly from `beta_start` to 0 over `beta_rounds` rounds, then
+//! the student flies alone). Every visited step is labelled with the
+//! teacher's action and latent ē_t, appended to the aggregated dataset, and
+//! the student is retrained on all of it for `epochs` passes with
+//! `L = L_A + λ·L_E`. Images are embedded once, when rendered, by the
+//! frozen encoder; the dataset stores the per-step features `[z_t, s̄_t]`
+//! and a link to the previous step of the same episode, and windows are
+//! rebuilt from the links at training time.
+
+use candle_core::Tensor;
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use gate_render::{ImageBatch, RenderSettings, Renderer};
+use race_env::{
+    ACTION_DIM, EnvConfig, RaceVecEnv, STUDENT_STATE_DIM, StepBuffers, TEACHER_OBS_DIM, VecEnv,
+};
+use rand::rngs::SmallRng;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{PolicyError, Result};
+use crate::mlp::MlpActorCritic;
+use crate::student::VisionStudent;
+use crate::tcn::imitation_loss;
+
+/// Settings of the distillation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DaggerConfig {
+    /// Parallel envs in the rollouts (default: 32).
+    pub envs: usize,
+    /// Control steps per env per round (default: 300).
+    pub steps_per_round: usize,
+    /// Probability of executing the teacher's action in round 0 (default: 1).
+    pub beta_start: f64,
+    /// Rounds over which β falls to 0 (default: 4).
+    pub beta_rounds: usize,
+    /// Training passes over the aggregated data per round (default: 3).
+    pub epochs: usize,
+    /// Minibatch size (default: 256).
+    pub batch: usize,
+    /// AdamW learning rate (default: 1e-3).
+    pub lr: f64,
+    /// Weight λ of the latent loss L_E (default: 1.0; 0 is the ablation).
+    pub lambda: f64,
+    /// Largest aggregated dataset; the oldest steps are dropped beyond it
+    /// (default: 400 000).
+    pub max_samples: usize,
+}
+
+impl Default for DaggerConfig {
+    fn default() -> Self {
+        Self {
+            envs: 32,
+            steps_per_round: 300,
+            beta_start: 1.0,
+            beta_rounds: 4,
+            epochs: 3,
+            batch: 256,
+            lr: 1e-3,
+            lambda: 1.0,
+            max_samples: 400_000,
+        }
+    }
+}
+
+/// Metrics of one round.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RoundStats {
+    /// Round index.
+    pub round: usize,
+    /// β used in the rollouts.
+    pub beta: f64,
+    /// Steps in the aggregated dataset after the round.
+    pub samples: usize,
+    /// Mean action loss L_A over the last training pass.
+    pub action_loss: f32,
+    /// Mean latent loss L_E over the last training pass.
+    pub latent_loss: f32,
+    /// Action loss of the student on this round's fresh steps, before
+    /// training on them (how well it imitates where it actually flies).
+    pub fresh_action_loss: f32,
+    /// Episodes that ended in the rollouts.
+    pub episodes: usize,
+    /// Of those, finished ones.
+    pub finished: usize,
+    /// Env steps per second of the rollouts (render + encode + TCN +
+    /// teacher + physics).
+    pub rollout_steps_per_s: f64,
+}
+
+/// The aggregated dataset.
+#[derive(Clone, Debug, Default)]
+struct Samples {
+    feats: Vec<f32>,
+    actions: Vec<f32>,
+    latents: Vec<f32>,
+    /// Index of the previous step of the same episode (usize::MAX: none).
+    prev: Vec<usize>,
+}
+
+/// DAgger trainer state.
+pub struct Dagger {
+    cfg: DaggerConfig,
+    env: RaceVecEnv,
+    data: Samples,
+    opt: AdamW,
+    rng: SmallRng,
+    round: usize,
+    render: RenderSettings,
+}
+
+impl std::fmt::Debug for Dagger {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Dagger")
+            .field("cfg", &self.cfg)
+            .field("round", &self.round)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Dagger {
+    /// A trainer for `student` over envs built from `env_cfg`, seeded.
+    pub fn new(
+        student: &VisionStudent,
+        cfg: DaggerConfig,
+        env_cfg: EnvConfig,
+        seed: u64,
+    ) -> Result<Self> {
+        if cfg.envs == 0 || cfg.steps_per_round == 0 || cfg.batch == 0 {
+            return Err(PolicyError::Config(
+                "DaggerConfig: envs, steps_per_round and batch must be > 0".into(),
+            ));
+        }
+        let env = RaceVecEnv::new(env_cfg, cfg.envs, seed)
+            .map_err(|e| PolicyError::Config(e.to_string()))?;
+        let opt = AdamW::new(
+            student.tcn.vars(),
+            ParamsAdamW {
+                lr: cfg.lr,
+                weight_decay: 1e-4,
+                ..Default::default()
+            },
+        )?;
+        Ok(Self {
+            cfg,
+            env,
+            data: Samples::default(),
+            opt,
+            rng: SmallRng::seed_from_u64(seed ^ 0xDA66),
+            round: 0,
+            render: RenderSettings::default(),
+        })
+    }
+
+    /// Steps in the aggregated dataset.
+    pub fn samples(&self) -> usize {
+        self.data.prev.len()
+    }
+
+    /// β of round `r`.
+    pub fn beta(&self, r: usize) -> f64 {
+        if self.cfg.beta_rounds == 0 {
+            return 0.0;
+        }
+        (self.cfg.beta_start * (1.0 - r as f64 / self.cfg.beta_rounds as f64)).max(0.0)
+    }
+
+    fn window(&self, idx: usize, h: usize, c: usize, out: &mut [f32]) {
+        out.fill(0.0);
+        let mut k = idx;
+        for t in (0..h).rev() {
+            out[t * c..(t + 1) * c].copy_from_slice(&self.data.feats[k * c..(k + 1) * c]);
+            k = self.data.prev[k];
+            if k == usize::MAX {
+                break;
+            }
+        }
+    }
+
+    /// Mean `(L_A, L_E)` of `student` over the samples `idx`.
+    fn eval_loss(&self, student: &VisionStudent, idx: &[usize]) -> Result<(f32, f32)> {
+        let tc = student.tcn.config();
+        let (h, c, l) = (tc.history, tc.input_dim(), tc.latent_dim);
+        let mut sum = (0.0f64, 0.0f64);
+        let mut n = 0usize;
+        for chunk in idx.chunks(self.cfg.batch) {
+            let (x, ya, yl) = self.batch(chunk, h, c, l)?;
+            let xt = student.tcn.normalized_windows(&x)?;
+            let out = student.tcn.forward(&xt)?;
+            let dev = student.tcn.device();
+            let (_, la, le) = imitation_loss(
+                &out,
+                &Tensor::from_vec(ya, (chunk.len(), ACTION_DIM), dev)?,
+                &Tensor::from_vec(yl, (chunk.len(), l), dev)?,
+                self.cfg.lambda,
+            )?;
+            sum.0 += la.to_scalar::<f32>()? as f64 * chunk.len() as f64;
+            sum.1 += le.to_scalar::<f32>()? as f64 * chunk.len() as f64;
+            n += chunk.len();
+        }
+        Ok((
+            (sum.0 / n.max(1) as f64) as f32,
+            (sum.1 / n.max(1) as f64) as f32,
+        ))
+    }
+
+    fn batch(
+        &self,
+        idx: &[usize],
+        h: usize,
+        c: usize,
+        l: usize,
+    ) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
+        let mut x = vec![0f32; idx.len() * h * c];
+        let mut ya = Vec::with_capacity(idx.len() * ACTION_DIM);
+        let mut yl = Vec::with_capacity(idx.len() * l);
+        for (k, &i) in idx.iter().enumerate() {
+            self.window(i, h, c, &mut x[k * h * c..(k + 1) * h * c]);
+            ya.extend_from_slice(&self.data.actions[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+            yl.extend_from_slice(&self.data.latents[i * l..(i + 1) * l]);
+        }
+        Ok((x, ya, yl))
+    }
+
+    /// One DAgger round: roll out (rendering every step), label with the
+    /// teacher, aggregate, retrain the student.
+    pub fn round(
+        &mut self,
+        student: &mut VisionStudent,
+        teacher: &MlpActorCritic,
+        renderer: &mut Renderer,
+    ) -> Result<RoundStats> {
+        let tc = student.tcn.config().clone();
+        let (c, l) = (tc.input_dim(), tc.latent_dim);
+        if teacher.latent_dim() != l {
+            return Err(PolicyError::Incompatible {
+                what: "latent size".into(),
+                student: format!("{l}"),
+                other: format!("the teacher's latent has {}", teacher.latent_dim()),
+            });
+        }
+        let n = self.cfg.envs;
+        let beta = self.beta(self.round);
+        let rerr = |e: race_env::RaceError| PolicyError::Config(e.to_string());
+        let gerr = |e: gate_render::RenderError| PolicyError::Config(format!("renderer: {e}"));
+        renderer
+            .set_scene(&self.env.config().track.scene())
+            .map_err(gerr)?;
+        let mut obs = vec![0f32; n * TEACHER_OBS_DIM];
+        self.env.reset(&mut obs).map_err(rerr)?;
+        for i in 0..n {
+            student.reset_env(i);
+        }
+        let mut last: Vec<usize> = vec![usize::MAX; n];
+        let mut buf = StepBuffers::new(n, TEACHER_OBS_DIM);
+        let mut state = vec![0f32; n * STUDENT_STATE_DIM];
+        let mut images = ImageBatch::default();
+        let mut student_actions = vec![0f32; n * ACTION_DIM];
+        let first_new = self.samples();
+        let (mut episodes, mut finished) = (0usize, 0usize);
+        let t0 = std::time::Instant::now();
+        for _ in 0..self.cfg.steps_per_round {
+            // Teacher labels.
+            let x = teacher.normalized_input(&obs)?;
+            let out = teacher.forward(&x)?;
+            let ta: Vec<f32> = out.mean.flatten_all()?.to_vec1()?;
+            let tl: Vec<f32> = out.latent.flatten_all()?.to_vec1()?;
+            // Student inputs and actions.
+            self.env.write_student_state(&mut state).map_err(rerr)?;
+            renderer
+                .render_into(&self.env.body_poses(), &self.render, &mut images)
+                .map_err(gerr)?;
+            let feats = student.step_features(&images, &state)?;
+            student.push(&feats);
+            student.act_from_history(&mut student_actions)?;
+            let mut actions = student_actions.clone();
+            for i in 0..n {
+                let base = self.samples();
+                self.data
+                    .feats
+                    .extend_from_slice(&feats[i * c..(i + 1) * c]);
+                self.data
+                    .actions
+                    .extend_from_slice(&ta[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+                self.data.latents.extend_from_slice(&tl[i * l..(i + 1) * l]);
+                self.data.prev.push(last[i]);
+                last[i] = base;
+                if self.rng.random::<f64>() < beta {
+                    actions[i * ACTION_DIM..(i + 1) * ACTION_DIM]
+                        .copy_from_slice(&ta[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+                }
+            }
+            self.env.step(&actions, &mut buf).map_err(rerr)?;
+            obs.copy_from_slice(&buf.obs);
+            for e in &buf.episodes {
+                episodes += 1;
+                if e.end == race_env::EpisodeEnd::Finished {
+                    finished += 1;
+                }
+            }
+            for i in 0..n {
+                if buf.terminated[i] || buf.truncated[i] {
+                    student.reset_env(i);
+                    last[i] = usize::MAX;
+                }
+            }
+        }
+        let rollout_sps = (n * self.cfg.steps_per_round) as f64 / t0.elapsed().as_secs_f64();
+        // How the student does on where it flew, before training on it.
+        let fresh: Vec<usize> = (first_new..self.samples()).collect();
+        let (fresh_la, _) = self.eval_loss(student, &fresh)?;
+        // Normalisation statistics from the new steps.
+        student.tcn.norm.update(&self.data.feats[first_new * c..]);
+        self.trim();
+        // Retrain on everything.
+        let (h, dev) = (tc.history, student.tcn.device().clone());
+        let mut idx: Vec<usize> = (0..self.samples()).collect();
+        let mut last_la = 0.0;
+        let mut last_le = 0.0;
+        for _ in 0..self.cfg.epochs {
+            idx.shuffle(&mut self.rng);
+            let (mut sa, mut se, mut k) = (0.0f64, 0.0f64, 0usize);
+            for chunk in idx.chunks(self.cfg.batch) {
+                let (x, ya, yl) = self.batch(chunk, h, c, l)?;
+                let xt = student.tcn.normalized_windows(&x)?;
+                let out = student.tcn.forward(&xt)?;
+                let (loss, la, le) = imitation_loss(
+                    &out,
+                    &Tensor::from_vec(ya, (chunk.len(), ACTION_DIM), &dev)?,
+                    &Tensor::from_vec(yl, (chunk.len(), l), &dev)?,
+                    self.cfg.lambda,
+                )?;
+                let v = loss.to_scalar::<f32>()?;
+                if !v.is_finite() {
+                    return Err(PolicyError::Config(format!(
+                        "non-finite imitation loss {v} in round {}",
+                        self.round
+                    )));
+                }
+                self.opt.backward_step(&loss)?;
+                sa += la.to_scalar::<f32>()? as f64;
+                se += le.to_scalar::<f32>()? as f64;
+                k += 1;
+            }
+            last_la = (sa / k.max(1) as f64) as f32;
+            last_le = (se / k.max(1) as f64) as f32;
+        }
+        let stats = RoundStats {
+            round: self.round,
+            beta,
+            samples: self.samples(),
+            action_loss: last_la,
+            latent_loss: last_le,
+            fresh_action_loss: fresh_la,
+            episodes,
+            finished,
+            rollout_steps_per_s: rollout_sps,
+        };
+        self.round += 1;
+        Ok(stats)
+    }
+
+    /// Drops the oldest steps beyond `max_samples`, re-linking the rest.
+    fn trim(&mut self) {
+        let n = self.samples();
+        if n <= self.cfg.max_samples {
+            return;
+        }
+        let drop = n - self.cfg.max_samples;
+        let c = self.data.feats.len() / n;
+        let l = self.data.latents.len() / n;
+        self.data.feats.drain(..drop * c);
+        self.data.actions.drain(..drop * ACTION_DIM);
+        self.data.latents.drain(..drop * l);
+        self.data.prev.drain(..drop);
+        for p in &mut self.data.prev {
+            *p = if *p == usize::MAX || *p < drop {
+                usize::MAX
+            } else {
+                *p - drop
+            };
+        }
+    }
+}

@@ -1,0 +1,202 @@
+//! Distil the state-based teacher into the vision student (DAgger).
+//!
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 8] [--envs 32] [--steps 300] [--lambda 1.0] [--encoder models/encoder.safetensors] [--seed 0]`
+//!
+//! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
+//! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
+//! the camera for every env at every control step, embeds the frames,
+//! mixes teacher and student actions (β from 1 to 0 over the first rounds),
+//! labels every step with the teacher's action and latent, aggregates and
+//! retrains the TCN with `L_A + λ·L_E`. After every round the student
+//! flies the evaluation protocol with the renderer in the loop (10
+//! episodes, ±0.1 m start jitter); the best round is saved to
+//! `models/student-<track>.safetensors` (`-lambda0` / `-<encoder name>`
+//! suffixes for the ablations) with a manifest (command, seed, git
+//! revision, teacher, encoder, rounds, wall time, evaluation report).
+//! Per-round metrics go to `results/train_student-<track>.csv`.
+
+#[global_allocator]
+static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+
+use std::io::Write;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use byol_encoder::Encoder;
+use gate_render::{Renderer, RendererConfig};
+use indicatif::ProgressBar;
+use policy_tcn::{
+    Dagger, DaggerConfig, MlpActorCritic, RoundStats, TcnConfig, TcnStudent, VisionStudent,
+};
+use race_env::{EnvConfig, EvalConfig, EvalReport, Track, evaluate_with_renderer};
+use serde::Serialize;
+use vision_racing::cli::Flags;
+use vision_racing::manifest::{command_line, git_revision, write_json};
+
+#[derive(Serialize)]
+struct Manifest {
+    command: String,
+    seed: u64,
+    git_revision: String,
+    track: String,
+    teacher: String,
+    encoder: String,
+    rounds_done: usize,
+    best_round: usize,
+    wall_time_s: f64,
+    dagger: DaggerConfig,
+    student: TcnConfig,
+    rounds: Vec<RoundStats>,
+    evaluation: EvalReport,
+}
+
+fn better(a: &EvalReport, b: Option<&EvalReport>) -> bool {
+    let Some(b) = b else { return true };
+    if a.successes != b.successes {
+        return a.successes > b.successes;
+    }
+    a.lap_time_mean_s.unwrap_or(f64::INFINITY) < b.lap_time_mean_s.unwrap_or(f64::INFINITY)
+}
+
+fn main() -> Result<()> {
+    let flags = Flags::parse(&[
+        "track", "rounds", "envs", "steps", "lambda", "encoder", "seed", "out",
+    ])?;
+    let track = Track::load(flags.get("track").unwrap_or("circle"))?;
+    let rounds: usize = flags.parse_or("rounds", 8)?;
+    let seed: u64 = flags.parse_or("seed", 0)?;
+    let lambda: f64 = flags.parse_or("lambda", 1.0)?;
+    let enc_path = flags
+        .get("encoder")
+        .unwrap_or("models/encoder.safetensors")
+        .to_string();
+    let teacher_path = format!("models/teacher-{}.safetensors", track.name);
+    let mut suffix = String::new();
+    if lambda == 0.0 {
+        suffix += "-lambda0";
+    }
+    let enc_stem = std::path::Path::new(&enc_path)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("encoder");
+    if enc_stem != "encoder" {
+        suffix += &format!("-{enc_stem}");
+    }
+    let out = flags
+        .get("out")
+        .map(String::from)
+        .unwrap_or(format!("models/student-{}{suffix}.safetensors", track.name));
+    let teacher = MlpActorCritic::load(&teacher_path).with_context(|| {
+        format!(
+            "no teacher for `{}` ({teacher_path}); train it with train_teacher",
+            track.name
+        )
+    })?;
+    let encoder = Encoder::load(&enc_path)
+        .with_context(|| format!("loading {enc_path}; train it with train_encoder"))?;
+    let tcn_cfg = TcnConfig {
+        embedding_dim: encoder.config().embedding_dim(),
+        latent_dim: teacher.latent_dim(),
+        ..Default::default()
+    };
+    let mut student = VisionStudent::new(TcnStudent::new(tcn_cfg.clone(), seed)?, encoder)?;
+    let dcfg = DaggerConfig {
+        envs: flags.parse_or("envs", 32)?,
+        steps_per_round: flags.parse_or("steps", 300)?,
+        lambda,
+        ..Default::default()
+    };
+    let mut env_cfg = EnvConfig::for_track(track.clone());
+    // Half of the rollouts start along the track, so every segment is seen
+    // from the first round on.
+    env_cfg.init.along_track_prob = 0.5;
+    let mut dagger = Dagger::new(&student, dcfg.clone(), env_cfg, seed)?;
+    let mut renderer = Renderer::new(RendererConfig::default())?;
+    let mut eval_cfg = EvalConfig::for_track(track.clone());
+    eval_cfg.seed = seed + 1000;
+    std::fs::create_dir_all("results")?;
+    let csv_path = format!("results/train_student-{}{suffix}.csv", track.name);
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path)?);
+    writeln!(
+        csv,
+        "round,beta,samples,action_loss,latent_loss,fresh_action_loss,episodes,finished,rollout_steps_per_s,eval_successes,eval_lap_time_s,wall_s"
+    )?;
+    println!(
+        "track {}: teacher {teacher_path}, encoder {enc_path} (z = {}), {rounds} rounds × {} envs × {} steps, λ = {lambda}",
+        track.name, tcn_cfg.embedding_dim, dcfg.envs, dcfg.steps_per_round
+    );
+    let bar = ProgressBar::new(rounds as u64);
+    let t0 = Instant::now();
+    let mut best: Option<EvalReport> = None;
+    let mut best_round = 0;
+    let mut all = Vec::new();
+    for r in 0..rounds {
+        let s = dagger.round(&mut student, &teacher, &mut renderer)?;
+        let report = evaluate_with_renderer(&mut student, &eval_cfg, Some(&mut renderer))?;
+        writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{:.0},{},{},{:.1}",
+            r,
+            s.beta,
+            s.samples,
+            s.action_loss,
+            s.latent_loss,
+            s.fresh_action_loss,
+            s.episodes,
+            s.finished,
+            s.rollout_steps_per_s,
+            report.successes,
+            report.lap_time_mean_s.map_or(f64::NAN, |l| l),
+            t0.elapsed().as_secs_f64()
+        )?;
+        csv.flush()?;
+        let line = format!(
+            "round {r}: β {:.2} samples {} L_A {:.4} L_E {:.4} fresh L_A {:.4} | {:.0} steps/s | eval {}/10 lap {:?} | {:.0} s",
+            s.beta,
+            s.samples,
+            s.action_loss,
+            s.latent_loss,
+            s.fresh_action_loss,
+            s.rollout_steps_per_s,
+            report.successes,
+            report.lap_time_mean_s.map(|l| (l * 100.0).round() / 100.0),
+            t0.elapsed().as_secs_f64()
+        );
+        if bar.is_hidden() {
+            println!("{line}");
+        } else {
+            bar.println(line);
+        }
+        bar.inc(1);
+        all.push(s);
+        if better(&report, best.as_ref()) {
+            student.tcn.save(&out)?;
+            best_round = r;
+            write_json(
+                out.replace(".safetensors", "-manifest.json"),
+                &Manifest {
+                    command: command_line(),
+                    seed,
+                    git_revision: git_revision(),
+                    track: track.name.clone(),
+                    teacher: teacher_path.clone(),
+                    encoder: enc_path.clone(),
+                    rounds_done: r + 1,
+                    best_round,
+                    wall_time_s: t0.elapsed().as_secs_f64(),
+                    dagger: dcfg.clone(),
+                    student: tcn_cfg.clone(),
+                    rounds: all.clone(),
+                    evaluation: report.clone(),
+                },
+            )?;
+            best = Some(report);
+        }
+    }
+    bar.finish();
+    if let Some(r) = best {
+        println!("best round {best_round} -> {out}");
+        println!("{}\n{}", EvalReport::markdown_header(), r.markdown_row());
+    }
+    Ok(())
+}

@@ -1,0 +1,89 @@
+//! End to end, vision in the loop: DAgger rounds with the shipped circle
+//! teacher, a (seeded, untrained) encoder and a small TCN student reduce
+//! the student's action error on the states it visits, and after a few
+//! rounds the student's actions on a recorded batch are close to the
+//! teacher's. A student whose embedding size does not match the encoder is
+//! refused, naming both sides.
+
+use byol_encoder::{Encoder, EncoderConfig};
+use gate_render::{Renderer, RendererConfig};
+use policy_tcn::{
+    Dagger, DaggerConfig, MlpActorCritic, PolicyError, TcnConfig, TcnStudent, VisionStudent,
+};
+use race_env::{EnvConfig, Track};
+
+fn small_student(embedding_dim: usize) -> TcnStudent {
+    TcnStudent::new(
+        TcnConfig {
+            embedding_dim,
+            history: 8,
+            channels: 32,
+            dilations: vec![1, 2],
+            head_hidden: vec![64],
+            ..Default::default()
+        },
+        2,
+    )
+    .expect("student")
+}
+
+#[test]
+fn dagger_rounds_reduce_the_action_error() {
+    let teacher = MlpActorCritic::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/models/teacher-circle.safetensors"
+    ))
+    .expect("shipped teacher");
+    let encoder = Encoder::new(EncoderConfig::default(), 3).expect("encoder");
+    let d = encoder.config().embedding_dim();
+    let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
+    let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
+    let cfg = DaggerConfig {
+        envs: 8,
+        steps_per_round: 40,
+        epochs: 6,
+        batch: 64,
+        beta_rounds: 2,
+        ..Default::default()
+    };
+    let mut env_cfg = EnvConfig::for_track(Track::circle());
+    env_cfg.init.along_track_prob = 0.5;
+    let mut dagger = Dagger::new(&student, cfg, env_cfg, 9).expect("dagger");
+    let r0 = dagger
+        .round(&mut student, &teacher, &mut renderer)
+        .expect("round 0");
+    let r1 = dagger
+        .round(&mut student, &teacher, &mut renderer)
+        .expect("round 1");
+    let r2 = dagger
+        .round(&mut student, &teacher, &mut renderer)
+        .expect("round 2");
+    assert_eq!(r0.samples, 320);
+    assert_eq!(r2.samples, 960);
+    assert_eq!(r0.beta, 1.0);
+    assert_eq!(r2.beta, 0.0);
+    assert!(
+        r1.fresh_action_loss < 0.5 * r0.fresh_action_loss,
+        "fresh action loss {} -> {}",
+        r0.fresh_action_loss,
+        r1.fresh_action_loss
+    );
+    assert!(r2.action_loss < 0.5 * r0.fresh_action_loss, "{r0:?} {r2:?}");
+}
+
+#[test]
+fn mismatched_embedding_size_names_both_sides() {
+    let encoder = Encoder::new(EncoderConfig::default(), 3).expect("encoder");
+    match VisionStudent::new(small_student(100), encoder) {
+        Err(PolicyError::Incompatible {
+            what,
+            student,
+            other,
+        }) => {
+            assert!(what.contains("embedding"), "{what}");
+            assert!(student.contains("100"), "{student}");
+            assert!(other.contains("156"), "{other}");
+        }
+        other => panic!("accepted: {other:?}"),
+    }
+}
