@@ -18,6 +18,9 @@
 //!   shift: how far a disturbance moves the embedding, over how far a change
 //!   of pose (≥ 0.5 s) moves it;
 //!
+//! - a linear probe: R² of ridge regression from z to the image position
+//!   of the largest visible gate (how much position a read-out recovers);
+//!
 //! for the BYOL encoder and the detection-only ablation, plus three PNGs:
 //! `encoder-detection.png` (AP50 per condition), `encoder-alignment.png`
 //! (similarities) and `encoder-tsne.png`, the paper's figure: a 2-D t-SNE
@@ -144,6 +147,11 @@ struct EncoderResult {
     /// for frames ≥ 0.5 s apart (mean over tracks): below 1, the disturbance
     /// moves the embedding less than a change of pose does.
     relative_shift: BTreeMap<String, f64>,
+    /// R² of a ridge-regression probe from z to the centre of the largest
+    /// visible gate's box in the image (in [−1, 1]) (fit on half the clean held-out
+    /// views, scored on the other half; mean of x and y): how much of the
+    /// gate's position a linear read-out of the embedding recovers.
+    gate_center_probe_r2: f64,
     /// Mean cos(clean, augmented view), per augmentation (mean over tracks).
     augmentation: BTreeMap<String, f64>,
 }
@@ -187,6 +195,63 @@ fn dist_rows(a: &[f32], b: &[f32]) -> f64 {
         .map(|(p, q)| ((p - q) as f64).powi(2))
         .sum::<f64>()
         .sqrt()
+}
+
+/// R² of ridge regression (with bias) from rows of `z` to `y`, fit on even
+/// blocks of 25 rows and scored on odd ones (mean over the two outputs); α
+/// is chosen from 1e-4…1 on a held-back third of the training blocks.
+fn probe_r2(z: &[f32], y: &[[f64; 2]], d: usize) -> f64 {
+    use nalgebra::{DMatrix, DVector};
+    let n = y.len();
+    if n < 30 {
+        return f64::NAN;
+    }
+    let row = |i: usize, c: usize| if c < d { z[i * d + c] as f64 } else { 1.0 };
+    let fit = |rows: &[usize], alpha: f64| -> Option<[DVector<f64>; 2]> {
+        let x = DMatrix::from_fn(rows.len(), d + 1, |r, c| row(rows[r], c));
+        let mut xtx = x.transpose() * &x;
+        for k in 0..d {
+            xtx[(k, k)] += alpha;
+        }
+        let chol = xtx.cholesky()?;
+        let w = |out: usize| {
+            let yv = DVector::from_iterator(rows.len(), rows.iter().map(|&i| y[i][out]));
+            chol.solve(&(x.transpose() * yv))
+        };
+        Some([w(0), w(1)])
+    };
+    let score = |w: &[DVector<f64>; 2], rows: &[usize]| -> f64 {
+        let mut r2 = 0.0;
+        for out in 0..2 {
+            let pred: Vec<f64> = rows
+                .iter()
+                .map(|&i| (0..=d).map(|c| row(i, c) * w[out][c]).sum())
+                .collect();
+            let truth: Vec<f64> = rows.iter().map(|&i| y[i][out]).collect();
+            let m = truth.iter().sum::<f64>() / truth.len() as f64;
+            let ss_res: f64 = pred.iter().zip(&truth).map(|(p, t)| (p - t).powi(2)).sum();
+            let ss_tot: f64 = truth.iter().map(|t| (t - m).powi(2)).sum();
+            r2 += 0.5 * (1.0 - ss_res / ss_tot.max(1e-12));
+        }
+        r2
+    };
+    // Blocks of 25 consecutive views (neighbouring frames of a flight go
+    // to the same side): even blocks train, odd blocks test; within the
+    // training blocks every third block validates α.
+    let block = |i: usize| i / 25;
+    let (train, test): (Vec<usize>, Vec<usize>) = (0..n).partition(|&i| block(i) % 2 == 0);
+    let (inner, val): (Vec<usize>, Vec<usize>) =
+        train.iter().partition(|&&i| (block(i) / 2) % 3 != 0);
+    let mut best = (f64::NEG_INFINITY, 1e-2);
+    for alpha in [1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0] {
+        if let Some(w) = fit(&inner, alpha) {
+            let s = score(&w, &val);
+            if s > best.0 {
+                best = (s, alpha);
+            }
+        }
+    }
+    fit(&train, best.1).map_or(f64::NAN, |w| score(&w, &test))
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -287,6 +352,7 @@ fn main() -> Result<()> {
     let mut align_acc: Vec<BTreeMap<String, Vec<f64>>> = vec![BTreeMap::new(); encoders.len()];
     let mut shift_acc: Vec<BTreeMap<String, Vec<f64>>> = vec![BTreeMap::new(); encoders.len()];
     let mut tsne_panels = Vec::new();
+    let mut probe: Vec<(Vec<f32>, Vec<[f64; 2]>)> = vec![(Vec::new(), Vec::new()); encoders.len()];
     let mut lap_frames = BTreeMap::new();
     let mut sources = Vec::new();
     let bar = ProgressBar::new((tracks.len() * CONDITIONS.len()) as u64);
@@ -346,6 +412,27 @@ fn main() -> Result<()> {
                     .insert(c.name.to_string(), track_acc.finish());
                 lap_z[ei].insert(c.name, enc.embed_vec(&lap_imgs)?);
                 if ci == 0 {
+                    // Linear-probe data: z of each clean view with a gate,
+                    // and the centre of its largest positive gate.
+                    let z = enc.embed_vec(&imgs)?;
+                    for (k, t) in truth.iter().enumerate() {
+                        let best = t
+                            .iter()
+                            .filter(|g| det.role(g) == byol_encoder::GateRole::Positive)
+                            .max_by(|a, b| {
+                                let area = |g: &&gate_render::GateTruth| {
+                                    (g.bbox_px[2] - g.bbox_px[0]) * (g.bbox_px[3] - g.bbox_px[1])
+                                };
+                                area(a).total_cmp(&area(b))
+                            });
+                        if let Some(g) = best {
+                            probe[ei].0.extend_from_slice(&z[k * d..(k + 1) * d]);
+                            probe[ei].1.push([
+                                ((g.bbox_px[0] + g.bbox_px[2]) / imgs.width as f32 - 1.0) as f64,
+                                ((g.bbox_px[1] + g.bbox_px[3]) / imgs.height as f32 - 1.0) as f64,
+                            ]);
+                        }
+                    }
                     for (aname, acfg) in [
                         (
                             "random conv",
@@ -442,6 +529,7 @@ fn main() -> Result<()> {
             r.augmentation.insert(k.clone(), mean(v));
         }
         r.different_poses = mean(&diff_per_track[ei]);
+        r.gate_center_probe_r2 = probe_r2(&probe[ei].0, &probe[ei].1, d);
     }
 
     // Print and plot.
@@ -498,6 +586,14 @@ fn main() -> Result<()> {
         .collect();
     println!(
         "| different poses (≥ 0.5 s apart) | {} |",
+        cells.join(" | ")
+    );
+    let cells: Vec<String> = results
+        .iter()
+        .map(|r| format!("{:.3}", r.gate_center_probe_r2))
+        .collect();
+    println!(
+        "| linear probe R² of the gate centre | {} |",
         cells.join(" | ")
     );
 

@@ -150,8 +150,14 @@ fn main() -> Result<()> {
             t0.elapsed().as_secs_f64()
         )?;
         csv.flush()?;
+        let reasons: Vec<String> = report
+            .failures
+            .iter()
+            .take(3)
+            .map(|f| format!("{}@g{} t={:.1}", f.reason, f.gate_index, f.time_s))
+            .collect();
         let line = format!(
-            "round {r}: β {:.2} samples {} L_A {:.4} L_E {:.4} fresh L_A {:.4} | {:.0} steps/s | eval {}/10 lap {:?} | {:.0} s",
+            "round {r}: β {:.2} samples {} L_A {:.4} L_E {:.4} fresh L_A {:.4} | {:.0} steps/s | eval {}/10 lap {:?} | {:.0} s {}",
             s.beta,
             s.samples,
             s.action_loss,
@@ -160,7 +166,8 @@ fn main() -> Result<()> {
             s.rollout_steps_per_s,
             report.successes,
             report.lap_time_mean_s.map(|l| (l * 100.0).round() / 100.0),
-            t0.elapsed().as_secs_f64()
+            t0.elapsed().as_secs_f64(),
+            reasons.join(", ")
         );
         if bar.is_hidden() {
             println!("{line}");

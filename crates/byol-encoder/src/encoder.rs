@@ -6,14 +6,17 @@
 //! neck (top-down, FPN-like): N5 = 1×1(C5); N4 = 3×3(1×1(C4) + up(N5)); N3 = 3×3(1×1(C3) + up(N4))
 //! head: one 1×1 convolution per scale → [N, h, w, 13]
 //!       (objectness logit, box dx dy ln w ln h, four corners' dx dy)
-//! embedding z: each head output (objectness as a probability) average-pooled to a g×g grid, concatenated,
-//!       l2-normalised: D = 3 · 13 · g² (156 with the default g = 2)
+//! embedding z: each head output (objectness as a probability) average-pooled to a grid
+//!       (2×2 at every scale by default), concatenated,
+//!       l2-normalised: D = 13 · (4 + 4 + 4) = 156 by default
 //! ```
 //!
 //! The paper average-pools the head outputs "to downsample" them; pooling
-//! to a 2×2 grid rather than a single value keeps where in the image the
-//! gate is, which a single global average of cell-relative box offsets would
-//! lose. Per-image standardisation of the input (zero mean, unit variance
+//! to a grid rather than a single value keeps where in the image the gate
+//! is, which a single global average of cell-relative box offsets would
+//! lose. Finer grids are configurable (`pool_grids`); with the shipped
+//! weights a 4×4 grid at stride 8 linearly decoded the gate's position
+//! worse than 2×2 (`encoder_report`'s probe: R² 0.08 vs 0.68). Per-image standardisation of the input (zero mean, unit variance
 //! over all pixels and channels) makes the network blind to a global
 //! intensity scale by construction; it is an architectural choice, not a
 //! training augmentation.
@@ -49,9 +52,10 @@ pub struct EncoderConfig {
     pub backbone_channels: [usize; 5],
     /// Channels of the neck (default: 32).
     pub neck_channels: usize,
-    /// Side of the grid each head output is average-pooled to for the
-    /// embedding; must divide `image_size / 32` (default: 2).
-    pub pool_grid: usize,
+    /// Side of the grid each head output (strides 8, 16, 32) is
+    /// average-pooled to for the embedding; each must divide its scale's
+    /// grid (`image_size / stride`) (default: 2, 2, 2).
+    pub pool_grids: [usize; LEVELS],
 }
 
 impl Default for EncoderConfig {
@@ -60,7 +64,7 @@ impl Default for EncoderConfig {
             image_size: 64,
             backbone_channels: [8, 16, 32, 64, 64],
             neck_channels: 32,
-            pool_grid: 2,
+            pool_grids: [2, 2, 2],
         }
     }
 }
@@ -89,22 +93,28 @@ impl EncoderConfig {
                 reason: "must be > 0".into(),
             });
         }
-        let coarse = self.image_size / 32;
-        if self.pool_grid == 0 || !coarse.is_multiple_of(self.pool_grid) {
-            return Err(EncoderError::Config {
-                field: "pool_grid",
-                reason: format!(
-                    "must divide image_size / 32 = {coarse}, got {}",
-                    self.pool_grid
-                ),
-            });
+        for (l, (&g, &cells)) in self
+            .pool_grids
+            .iter()
+            .zip(self.grid_sizes().iter())
+            .enumerate()
+        {
+            if g == 0 || !cells.is_multiple_of(g) {
+                return Err(EncoderError::Config {
+                    field: "pool_grids",
+                    reason: format!(
+                        "each must divide its scale's grid; scale {l} (stride {}) has {cells}×{cells} cells, got {g}",
+                        STRIDES[l]
+                    ),
+                });
+            }
         }
         Ok(())
     }
 
-    /// Size D of the embedding: `3 · 13 · pool_grid²`.
+    /// Size D of the embedding: `13 · Σ_l pool_grids[l]²`.
     pub fn embedding_dim(&self) -> usize {
-        LEVELS * HEAD_CHANNELS * self.pool_grid * self.pool_grid
+        HEAD_CHANNELS * self.pool_grids.iter().map(|g| g * g).sum::<usize>()
     }
 
     /// Side of the cell grid of each detection scale.
@@ -215,12 +225,12 @@ impl GateEncoder {
     }
 
     /// The embedding z of head outputs: each scale (objectness through the
-    /// sigmoid) average-pooled to a `g×g` grid, concatenated, l2-normalised,
+    /// sigmoid) average-pooled to its `pool_grids` grid, concatenated,
+    /// l2-normalised,
     /// `[N, D]`.
     pub fn embedding(&self, heads: &HeadOutputs) -> Result<Tensor> {
-        let g = self.cfg.pool_grid;
         let mut parts = Vec::with_capacity(LEVELS);
-        for t in &heads.levels {
+        for (t, &g) in heads.levels.iter().zip(&self.cfg.pool_grids) {
             let (n, h, w, c) = t.dims4()?;
             // Objectness as a probability (as YOLO's detect layer does):
             // the logits of the many empty cells sit near the prior's −4.6

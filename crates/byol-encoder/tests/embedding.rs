@@ -1,4 +1,4 @@
-//! The embedding has the documented size `3·13·g²`, unit l2 norm per row,
+//! The embedding has the documented size `13·Σ g²`, unit l2 norm per row,
 //! and bad images or configurations are typed errors naming what is wrong.
 
 use byol_encoder::{Encoder, EncoderConfig, EncoderError};
@@ -23,10 +23,10 @@ fn embedding_shape_and_unit_norm() {
         let norm: f32 = r.iter().map(|v| v * v).sum::<f32>().sqrt();
         assert!((norm - 1.0).abs() < 1e-4, "norm {norm}");
     }
-    // A 128-pixel encoder pooled to 4×4: 3·13·16.
+    // A 128-pixel encoder pooled to 4×4 at every scale: 3·13·16.
     let big = EncoderConfig {
         image_size: 128,
-        pool_grid: 4,
+        pool_grids: [4, 4, 4],
         ..Default::default()
     };
     assert_eq!(big.embedding_dim(), 624);
@@ -89,10 +89,10 @@ fn bad_configurations_name_the_field() {
         ),
         (
             EncoderConfig {
-                pool_grid: 3,
+                pool_grids: [4, 2, 3],
                 ..Default::default()
             },
-            "pool_grid",
+            "pool_grids",
         ),
         (
             EncoderConfig {

@@ -38,9 +38,9 @@ impl VisionStudent {
                 what: "embedding size".into(),
                 student: format!("{} (student checkpoint)", cfg.embedding_dim),
                 other: format!(
-                    "{d} (encoder, image_size {}, pool_grid {})",
+                    "{d} (encoder, image_size {}, pool_grids {:?})",
                     encoder.config().image_size,
-                    encoder.config().pool_grid
+                    encoder.config().pool_grids
                 ),
             });
         }
