@@ -1,24 +1,23 @@
-//! End to end: the teacher shipped in `models/` (trained by the
-//! `train_teacher` example) loads, and races its track under the
-//! evaluation protocol with every episode successful and a lap time well
-//! below the baseline controller's, as its manifest claims.
+//! End to end: the teachers shipped in `models/` (trained by the
+//! `train_teacher` example) load, and race their tracks under the
+//! evaluation protocol with every episode successful and a lap time at
+//! least 30 % below the baseline controller's, as their manifests claim.
 
 use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Track, evaluate};
 
-#[test]
-fn shipped_circle_teacher_completes_every_lap_faster_than_the_baseline() {
-    let path = concat!(
+fn check(track: Track) {
+    let path = format!(
+        "{}/models/teacher-{}.safetensors",
         env!("CARGO_MANIFEST_DIR"),
-        "/models/teacher-circle.safetensors"
+        track.name
     );
-    let mut teacher = MlpActorCritic::load(path).expect("shipped teacher loads");
-    let track = Track::circle();
+    let mut teacher = MlpActorCritic::load(&path).expect("shipped teacher loads");
     let mut cfg = EvalConfig::for_track(track.clone());
     cfg.episodes = 5;
     cfg.seed = 11;
     let report = evaluate(&mut teacher, &cfg).expect("evaluation runs");
-    assert_eq!(report.successes, 5, "{:?}", report.failures);
+    assert_eq!(report.successes, 5, "{}: {:?}", track.name, report.failures);
     let mut baseline =
         BaselinePolicy::new(&track, &cfg.env.airframe, Default::default()).expect("baseline");
     let base = evaluate(&mut baseline, &cfg).expect("baseline evaluation");
@@ -28,6 +27,22 @@ fn shipped_circle_teacher_completes_every_lap_faster_than_the_baseline() {
     );
     assert!(
         t < 0.7 * b,
-        "teacher lap {t:.2} s is not 30 % below the baseline's {b:.2} s"
+        "{}: teacher lap {t:.2} s is not 30 % below the baseline's {b:.2} s",
+        track.name
     );
+}
+
+#[test]
+fn shipped_circle_teacher_completes_every_lap_faster_than_the_baseline() {
+    check(Track::circle());
+}
+
+#[test]
+fn shipped_figure8_teacher_completes_every_lap_faster_than_the_baseline() {
+    check(Track::figure8());
+}
+
+#[test]
+fn shipped_splits_teacher_completes_every_lap_faster_than_the_baseline() {
+    check(Track::splits());
 }

@@ -6,7 +6,8 @@
 //! env is the teacher's with probability β and the student's otherwise (β
 //! falls linearly from `beta_start` to 0 over `beta_rounds` rounds, then
 //! the student flies alone). Every visited step is labelled with the
-//! teacher's action and latent ē_t, appended to the aggregated dataset, and
+//! teacher's action (clamped to [−1, 1], as the env applies it) and latent
+//! ē_t, appended to the aggregated dataset, and
 //! the student is retrained on all of it for `epochs` passes with
 //! `L = L_A + λ·L_E`. Images are embedded once, when rendered, by the
 //! frozen encoder; the dataset stores the per-step features `[z_t, s̄_t]`
@@ -41,7 +42,7 @@ pub struct DaggerConfig {
     pub beta_start: f64,
     /// Rounds over which β falls to 0 (default: 4).
     pub beta_rounds: usize,
-    /// Training passes over the aggregated data per round (default: 3).
+    /// Training passes over the aggregated data per round (default: 8).
     pub epochs: usize,
     /// Minibatch size (default: 256).
     pub batch: usize,
@@ -61,7 +62,7 @@ impl Default for DaggerConfig {
             steps_per_round: 300,
             beta_start: 1.0,
             beta_rounds: 4,
-            epochs: 3,
+            epochs: 8,
             batch: 256,
             lr: 1e-3,
             lambda: 1.0,
@@ -270,7 +271,15 @@ impl Dagger {
             // Teacher labels.
             let x = teacher.normalized_input(&obs)?;
             let out = teacher.forward(&x)?;
-            let ta: Vec<f32> = out.mean.flatten_all()?.to_vec1()?;
+            // The env clamps actions to [−1, 1]; so do the labels (the
+            // teacher's raw mean can lie beyond, where only its sign acts).
+            let ta: Vec<f32> = out
+                .mean
+                .flatten_all()?
+                .to_vec1::<f32>()?
+                .into_iter()
+                .map(|v| v.clamp(-1.0, 1.0))
+                .collect();
             let tl: Vec<f32> = out.latent.flatten_all()?.to_vec1()?;
             // Student inputs and actions.
             self.env.write_student_state(&mut state).map_err(rerr)?;
