@@ -1,0 +1,341 @@
+//! Regenerate the paper's tables for our system.
+//!
+//! `cargo run --release --example reproduce [-- --quick] [--tracks circle,figure8,splits]`
+//!
+//! With the shipped weights (`models/teacher-<track>`, `models/student-<track>`
+//! and the encoder its manifest names) it runs the evaluation protocol (10
+//! episodes, ±0.1 m start jitter; `--quick`: 3 episodes, fewer levels) and
+//! writes `results/tables.md`, `results/tables.json` and
+//! `results/drift.png`:
+//!
+//! - Table I: teacher and student lap time (mean ± std) and success rate;
+//! - Table II: the student under brightness 0.5 and 0.8, hue −0.5 and +0.5,
+//!   10 and 60 blue boxes, 10 and 60 random objects;
+//! - Table III: the student's success rate with Gaussian noise of std 0.04,
+//!   0.12, 0.20 and 0.28 on each component of its state;
+//! - the drift figure: teacher and student success rate against position
+//!   drift (the student does not observe position).
+//!
+//! A track without a shipped student gets "no student" cells; nothing is
+//! filled in by hand. The embedding-alignment figure comes from
+//! `encoder_report`. The full run renders every step of every episode of
+//! the student (about 10 × 20 evaluations per track).
+
+#[global_allocator]
+static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use anyhow::{Context, Result};
+use byol_encoder::Encoder;
+use gate_render::{DistractorConfig, RenderSettings, Renderer, RendererConfig};
+use policy_tcn::{MlpActorCritic, TcnStudent, VisionStudent};
+use race_env::{EvalConfig, EvalReport, Policy, Track, evaluate_with_renderer};
+use serde::Serialize;
+use vision_racing::cli::Flags;
+use vision_racing::manifest::{command_line, git_revision, write_json};
+use vision_racing::plot::{Panel, Series, line_panels};
+
+#[derive(Serialize, Default)]
+struct TrackResults {
+    teacher: Option<EvalReport>,
+    student: Option<EvalReport>,
+    disturbances: BTreeMap<String, EvalReport>,
+    state_noise: BTreeMap<String, EvalReport>,
+    drift_teacher: Vec<(f32, f64)>,
+    drift_student: Vec<(f32, f64)>,
+}
+
+fn student_for(track: &Track) -> Result<Option<VisionStudent>> {
+    let path = format!("models/student-{}.safetensors", track.name);
+    if !std::path::Path::new(&path).exists() {
+        return Ok(None);
+    }
+    let manifest = path.replace(".safetensors", "-manifest.json");
+    let enc = std::fs::read_to_string(&manifest)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["encoder"].as_str().map(String::from))
+        .unwrap_or_else(|| "models/encoder.safetensors".into());
+    let s = VisionStudent::new(
+        TcnStudent::load(&path)?,
+        Encoder::load(&enc).with_context(|| enc.clone())?,
+    )?;
+    Ok(Some(s))
+}
+
+fn cell(r: &EvalReport) -> String {
+    format!("{:.1}", r.successes as f64 / r.episodes as f64)
+}
+
+fn lap(r: &EvalReport) -> String {
+    r.lap_time_mean_s.map_or("–".into(), |l| {
+        format!("{l:.2} ± {:.2}", r.lap_time_std_s.unwrap_or(0.0))
+    })
+}
+
+fn main() -> Result<()> {
+    let flags = Flags::parse(&["quick", "tracks", "seed"])?;
+    let quick = flags.has("quick");
+    let seed: u64 = flags.parse_or("seed", 0)?;
+    let episodes = if quick { 3 } else { 10 };
+    let tracks: Vec<String> = flags
+        .get("tracks")
+        .unwrap_or("circle,figure8,splits")
+        .split(',')
+        .map(String::from)
+        .collect();
+    let disturbances: Vec<(&str, RenderSettings, DistractorConfig)> = vec![
+        (
+            "brightness 0.5",
+            RenderSettings {
+                brightness: 0.5,
+                hue_shift: 0.0,
+            },
+            DistractorConfig::default(),
+        ),
+        (
+            "brightness 0.8",
+            RenderSettings {
+                brightness: 0.8,
+                hue_shift: 0.0,
+            },
+            DistractorConfig::default(),
+        ),
+        (
+            "hue -0.5",
+            RenderSettings {
+                brightness: 1.0,
+                hue_shift: -0.5,
+            },
+            DistractorConfig::default(),
+        ),
+        (
+            "hue +0.5",
+            RenderSettings {
+                brightness: 1.0,
+                hue_shift: 0.5,
+            },
+            DistractorConfig::default(),
+        ),
+        (
+            "10 blue boxes",
+            RenderSettings::default(),
+            DistractorConfig {
+                blue_boxes: 10,
+                random_objects: 0,
+                seed,
+            },
+        ),
+        (
+            "60 blue boxes",
+            RenderSettings::default(),
+            DistractorConfig {
+                blue_boxes: 60,
+                random_objects: 0,
+                seed,
+            },
+        ),
+        (
+            "10 random objects",
+            RenderSettings::default(),
+            DistractorConfig {
+                blue_boxes: 0,
+                random_objects: 10,
+                seed,
+            },
+        ),
+        (
+            "60 random objects",
+            RenderSettings::default(),
+            DistractorConfig {
+                blue_boxes: 0,
+                random_objects: 60,
+                seed,
+            },
+        ),
+    ];
+    let noise: Vec<f32> = if quick {
+        vec![0.04, 0.28]
+    } else {
+        vec![0.04, 0.12, 0.20, 0.28]
+    };
+    let drift: Vec<f32> = if quick {
+        vec![0.0, 0.2, 0.5]
+    } else {
+        vec![0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0]
+    };
+    let mut renderer = Renderer::new(RendererConfig::default())?;
+    let mut all: BTreeMap<String, TrackResults> = BTreeMap::new();
+    let t0 = std::time::Instant::now();
+    for name in &tracks {
+        let track = Track::load(name)?;
+        let base = {
+            let mut c = EvalConfig::for_track(track.clone());
+            c.episodes = episodes;
+            c.seed = seed;
+            c
+        };
+        let mut res = TrackResults::default();
+        let tpath = format!("models/teacher-{name}.safetensors");
+        let mut teacher = MlpActorCritic::load(&tpath).ok();
+        let mut student = student_for(&track)?;
+        if let Some(t) = teacher.as_mut() {
+            res.teacher = Some(evaluate_with_renderer(t, &base, None)?);
+            for &d in &drift {
+                let mut c = base.clone();
+                c.env.disturbances.position_drift_m_s = d;
+                let r = evaluate_with_renderer(t, &c, None)?;
+                res.drift_teacher
+                    .push((d, r.successes as f64 / r.episodes as f64));
+            }
+        }
+        if let Some(s) = student.as_mut() {
+            let p: &mut dyn Policy = s;
+            res.student = Some(evaluate_with_renderer(p, &base, Some(&mut renderer))?);
+            for (label, render, distractors) in &disturbances {
+                let mut c = base.clone();
+                c.render = *render;
+                c.distractors = *distractors;
+                res.disturbances.insert(
+                    label.to_string(),
+                    evaluate_with_renderer(p, &c, Some(&mut renderer))?,
+                );
+            }
+            for &sd in &noise {
+                let mut c = base.clone();
+                c.env.disturbances.state_noise_std = sd;
+                res.state_noise.insert(
+                    format!("{sd:.2}"),
+                    evaluate_with_renderer(p, &c, Some(&mut renderer))?,
+                );
+            }
+            for &d in &drift {
+                let mut c = base.clone();
+                c.env.disturbances.position_drift_m_s = d;
+                let r = evaluate_with_renderer(p, &c, Some(&mut renderer))?;
+                res.drift_student
+                    .push((d, r.successes as f64 / r.episodes as f64));
+            }
+        }
+        println!("{name}: done ({:.0} s)", t0.elapsed().as_secs_f64());
+        all.insert(name.clone(), res);
+    }
+
+    // Tables.
+    let mut md = String::new();
+    writeln!(
+        md,
+        "# Reproduced tables ({} episodes per cell{})\n",
+        episodes,
+        if quick { ", --quick" } else { "" }
+    )?;
+    writeln!(
+        md,
+        "Command: `{}` at `{}`.\n",
+        command_line(),
+        git_revision()
+    )?;
+    writeln!(
+        md,
+        "## Table I: lap time (s) and success rate\n\n| track | teacher lap | teacher success | student lap | student success |\n|---|---|---|---|---|"
+    )?;
+    for (name, r) in &all {
+        let t = r.teacher.as_ref();
+        let s = r.student.as_ref();
+        writeln!(
+            md,
+            "| {name} | {} | {} | {} | {} |",
+            t.map_or("no teacher".into(), lap),
+            t.map_or("–".into(), cell),
+            s.map_or("no student".into(), lap),
+            s.map_or("–".into(), cell)
+        )?;
+    }
+    writeln!(
+        md,
+        "\n## Table II: student success rate under visual disturbances\n"
+    )?;
+    write!(md, "| track |")?;
+    for (l, _, _) in &disturbances {
+        write!(md, " {l} |")?;
+    }
+    writeln!(md, "\n|---|{}", "---|".repeat(disturbances.len()))?;
+    for (name, r) in &all {
+        write!(md, "| {name} |")?;
+        for (l, _, _) in &disturbances {
+            write!(
+                md,
+                " {} |",
+                r.disturbances.get(*l).map_or("no student".into(), cell)
+            )?;
+        }
+        writeln!(md)?;
+    }
+    writeln!(
+        md,
+        "\n## Table III: student success rate with state noise (std per component)\n"
+    )?;
+    write!(md, "| track |")?;
+    for sd in &noise {
+        write!(md, " {sd:.2} |")?;
+    }
+    writeln!(md, "\n|---|{}", "---|".repeat(noise.len()))?;
+    for (name, r) in &all {
+        write!(md, "| {name} |")?;
+        for sd in &noise {
+            write!(
+                md,
+                " {} |",
+                r.state_noise
+                    .get(&format!("{sd:.2}"))
+                    .map_or("no student".into(), cell)
+            )?;
+        }
+        writeln!(md)?;
+    }
+    writeln!(
+        md,
+        "\nDrift figure: `results/drift.png`; embedding alignment: `cargo run --release --example encoder_report`."
+    )?;
+    println!("{md}");
+    std::fs::create_dir_all("results")?;
+    std::fs::write("results/tables.md", &md)?;
+    write_json("results/tables.json", &all)?;
+    let panels: Vec<Panel> = all
+        .iter()
+        .map(|(name, r)| Panel {
+            title: format!("{name}: success rate vs position drift"),
+            x_label: "drift (m/s)".into(),
+            y_label: "success rate".into(),
+            series: vec![
+                Series::new(
+                    "teacher (state)",
+                    r.drift_teacher
+                        .iter()
+                        .map(|(d, s)| (*d as f64, *s))
+                        .collect(),
+                ),
+                Series::new(
+                    "student (vision)",
+                    r.drift_student
+                        .iter()
+                        .map(|(d, s)| (*d as f64, *s))
+                        .collect(),
+                ),
+            ],
+        })
+        .collect();
+    line_panels(
+        "results/drift.png",
+        &panels,
+        800,
+        300 * panels.len().max(1) as u32,
+    )?;
+    println!(
+        "wrote results/tables.md, results/tables.json, results/drift.png ({:.0} s)",
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
