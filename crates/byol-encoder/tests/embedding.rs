@@ -117,3 +117,18 @@ fn bad_configurations_name_the_field() {
         assert!(Encoder::new(cfg, 0).is_err());
     }
 }
+
+#[test]
+fn chunked_batches_embed_like_small_ones() {
+    let enc = Encoder::new(EncoderConfig::default(), 4).expect("encoder");
+    let all = batch(70, 64);
+    let z = enc.embed_vec(&all).expect("embed 70");
+    let d = enc.config().embedding_dim();
+    let tail =
+        ImageBatch::from_raw(6, 64, 64, all.data[64 * 64 * 64 * 3..].to_vec()).expect("tail");
+    let zt = enc.embed_vec(&tail).expect("embed 6");
+    assert_eq!(z.len(), 70 * d);
+    for (a, b) in z[64 * d..].iter().zip(&zt) {
+        assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+    }
+}

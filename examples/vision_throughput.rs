@@ -1,0 +1,86 @@
+//! Vision-in-the-loop throughput: render + encode + TCN + physics for a
+//! batch of envs, with the time of each stage.
+//!
+//! `cargo run --release --example vision_throughput [-- --envs 64] [--steps 200]`
+//!
+//! Uses the shipped encoder (`models/encoder.safetensors`; a fresh one if
+//! absent) and a default-size TCN student (untrained: speed does not depend
+//! on the weights), on `circle`, and prints env steps per second. Run it on
+//! an otherwise idle machine.
+
+#[global_allocator]
+static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+
+use std::time::{Duration, Instant};
+
+use anyhow::Result;
+use byol_encoder::{Encoder, EncoderConfig};
+use gate_render::{ImageBatch, RenderSettings, Renderer, RendererConfig};
+use policy_tcn::{TcnConfig, TcnStudent, VisionStudent};
+use race_env::{ACTION_DIM, EnvConfig, RaceVecEnv, STUDENT_STATE_DIM, StepBuffers, Track, VecEnv};
+use vision_racing::cli::Flags;
+
+fn main() -> Result<()> {
+    let flags = Flags::parse(&["envs", "steps"])?;
+    let n: usize = flags.parse_or("envs", 64)?;
+    let steps: usize = flags.parse_or("steps", 200)?;
+    let encoder = Encoder::load("models/encoder.safetensors")
+        .or_else(|_| Encoder::new(EncoderConfig::default(), 0))?;
+    let cfg = TcnConfig {
+        embedding_dim: encoder.config().embedding_dim(),
+        ..Default::default()
+    };
+    let mut student = VisionStudent::new(TcnStudent::new(cfg, 0)?, encoder)?;
+    let mut env_cfg = EnvConfig::for_track(Track::circle());
+    env_cfg.init.along_track_prob = 1.0;
+    let mut env = RaceVecEnv::new(env_cfg, n, 0)?;
+    let mut renderer = Renderer::new(RendererConfig::default())?;
+    renderer.set_scene(&env.config().track.scene())?;
+    let mut obs = vec![0.0; n * env.obs_dim()];
+    env.reset(&mut obs)?;
+    let mut buf = StepBuffers::new(n, env.obs_dim());
+    let mut state = vec![0.0; n * STUDENT_STATE_DIM];
+    let mut images = ImageBatch::default();
+    let mut actions = vec![0.0; n * ACTION_DIM];
+    let mut t = [Duration::ZERO; 4];
+    let start = Instant::now();
+    for k in 0..steps + 10 {
+        if k == 10 {
+            t = [Duration::ZERO; 4];
+        }
+        let a = Instant::now();
+        renderer.render_into(&env.body_poses(), &RenderSettings::default(), &mut images)?;
+        let b = Instant::now();
+        env.write_student_state(&mut state)?;
+        let f = student.step_features(&images, &state)?;
+        let c = Instant::now();
+        student.push(&f);
+        student.act_from_history(&mut actions)?;
+        let d = Instant::now();
+        env.step(&actions, &mut buf)?;
+        for i in 0..n {
+            if buf.terminated[i] || buf.truncated[i] {
+                student.reset_env(i);
+            }
+        }
+        let e = Instant::now();
+        for (slot, dt) in t.iter_mut().zip([b - a, c - b, d - c, e - d]) {
+            *slot += dt;
+        }
+    }
+    let total: Duration = t.iter().sum();
+    let per = |d: Duration| d.as_secs_f64() * 1e3 / steps as f64;
+    println!(
+        "{n} envs, {steps} steps (after 10 warm-up): {:.0} env steps/s",
+        (n * steps) as f64 / total.as_secs_f64()
+    );
+    println!(
+        "per batch step: render {:.2} ms, encode {:.2} ms, TCN {:.2} ms, physics + rewards {:.2} ms (wall {:.1} s)",
+        per(t[0]),
+        per(t[1]),
+        per(t[2]),
+        per(t[3]),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
