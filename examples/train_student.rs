@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 8] [--envs 32] [--steps 300] [--lambda 1.0] [--encoder models/encoder.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 8] [--envs 32] [--steps 300] [--lambda 1.0] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -60,7 +60,7 @@ fn better(a: &EvalReport, b: Option<&EvalReport>) -> bool {
 
 fn main() -> Result<()> {
     let flags = Flags::parse(&[
-        "track", "rounds", "envs", "steps", "lambda", "encoder", "seed", "out",
+        "track", "rounds", "envs", "steps", "lambda", "encoder", "teacher", "seed", "out",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let rounds: usize = flags.parse_or("rounds", 8)?;
@@ -70,7 +70,8 @@ fn main() -> Result<()> {
         .get("encoder")
         .unwrap_or("models/encoder.safetensors")
         .to_string();
-    let teacher_path = format!("models/teacher-{}.safetensors", track.name);
+    let default_teacher = format!("models/teacher-{}.safetensors", track.name);
+    let teacher_path = flags.get("teacher").unwrap_or(&default_teacher).to_string();
     let mut suffix = String::new();
     if lambda == 0.0 {
         suffix += "-lambda0";
@@ -81,6 +82,13 @@ fn main() -> Result<()> {
         .unwrap_or("encoder");
     if enc_stem != "encoder" {
         suffix += &format!("-{enc_stem}");
+    }
+    if teacher_path != default_teacher {
+        let stem = std::path::Path::new(&teacher_path)
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("teacher");
+        suffix += &format!("-from-{stem}");
     }
     let out = flags
         .get("out")
