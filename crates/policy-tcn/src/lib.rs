@@ -1,5 +1,6 @@
 #![doc = include_str!("../README.md")]
 
+mod checkpoint;
 pub mod dagger;
 pub mod error;
 pub mod mlp;

@@ -14,7 +14,6 @@
 //! output at step t depends on inputs at steps ≤ t. The receptive field is
 //! `1 + 2·(k − 1)·Σd` steps ([`TcnConfig::receptive_field`]).
 
-use std::collections::HashMap;
 use std::path::Path;
 
 use candle_core::{DType, Device, Module, Tensor, Var};
@@ -340,33 +339,13 @@ impl TcnStudent {
     /// Saves weights and normalisation to `path` (safetensors) and the
     /// configuration to `path` with extension `json`.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
-        let path = path.as_ref();
-        let io = |p: &Path, e: std::io::Error| PolicyError::Io {
-            path: p.display().to_string(),
-            message: e.to_string(),
-        };
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
-        }
-        let mut tensors: HashMap<String, Tensor> = HashMap::new();
-        for (name, var) in self
-            .varmap
-            .data()
-            .lock()
-            .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?
-            .iter()
-        {
-            tensors.insert(name.clone(), var.as_tensor().clone());
-        }
-        for (name, t) in self.norm.to_tensors(&self.device)? {
-            tensors.insert(name, t);
-        }
-        candle_core::safetensors::save(&tensors, path)?;
-        let json = serde_json::to_string_pretty(&self.cfg)
-            .map_err(|e| PolicyError::Config(e.to_string()))?;
-        let cfg_path = path.with_extension("json");
-        std::fs::write(&cfg_path, json).map_err(|e| io(&cfg_path, e))?;
-        Ok(())
+        crate::checkpoint::save(
+            path.as_ref(),
+            &self.varmap,
+            &self.norm,
+            &self.cfg,
+            &self.device,
+        )
     }
 
     /// Loads a student saved by [`TcnStudent::save`]; a missing tensor or
@@ -374,43 +353,14 @@ impl TcnStudent {
     /// naming it.
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let cfg_path = path.with_extension("json");
-        let text = std::fs::read_to_string(&cfg_path).map_err(|e| PolicyError::Io {
-            path: cfg_path.display().to_string(),
-            message: e.to_string(),
-        })?;
-        let cfg: TcnConfig = serde_json::from_str(&text)
-            .map_err(|e| PolicyError::Config(format!("{}: {e}", cfg_path.display())))?;
+        let cfg: TcnConfig = crate::checkpoint::read_config(path)?;
         let mut model = Self::new(cfg, 0)?;
-        let tensors =
-            candle_core::safetensors::load(path, &model.device).map_err(|e| PolicyError::Io {
-                path: path.display().to_string(),
-                message: e.to_string(),
-            })?;
-        {
-            let data = model
-                .varmap
-                .data()
-                .lock()
-                .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?;
-            for (name, var) in data.iter() {
-                let t = tensors
-                    .get(name)
-                    .ok_or_else(|| PolicyError::MissingTensor {
-                        name: name.clone(),
-                        path: path.display().to_string(),
-                    })?;
-                if t.dims() != var.dims() {
-                    return Err(PolicyError::TensorShape {
-                        name: name.clone(),
-                        expected: var.dims().to_vec(),
-                        got: t.dims().to_vec(),
-                    });
-                }
-                var.set(&t.to_dtype(DType::F32)?)?;
-            }
-        }
-        model.norm = RunningNorm::from_tensors(&tensors, model.cfg.input_dim(), path)?;
+        model.norm = crate::checkpoint::load_into(
+            path,
+            &model.varmap,
+            model.cfg.input_dim(),
+            &model.device,
+        )?;
         Ok(model)
     }
 }
