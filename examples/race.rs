@@ -19,31 +19,14 @@
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
 
-use anyhow::{Context, Result, bail};
-use byol_encoder::Encoder;
+use anyhow::{Result, bail};
 use gate_render::{RenderSettings, Renderer, RendererConfig};
-use policy_tcn::{MlpActorCritic, TcnStudent, VisionStudent};
+use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Policy, Track, evaluate_with_renderer};
 use vision_racing::cli::Flags;
 use vision_racing::flight::{flight_gif, record_flight};
+use vision_racing::models::shipped_student;
 use vision_racing::plot::report_outputs;
-
-fn load_student(track: &Track) -> Result<Option<VisionStudent>> {
-    let path = format!("models/student-{}.safetensors", track.name);
-    if !std::path::Path::new(&path).exists() {
-        return Ok(None);
-    }
-    let manifest = path.replace(".safetensors", "-manifest.json");
-    let enc_path = std::fs::read_to_string(&manifest)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| v["encoder"].as_str().map(String::from))
-        .unwrap_or_else(|| "models/encoder.safetensors".into());
-    let tcn = TcnStudent::load(&path).with_context(|| format!("loading {path}"))?;
-    let encoder = Encoder::load(&enc_path).with_context(|| format!("loading {enc_path}"))?;
-    println!("policy: vision student from {path} (encoder {enc_path})");
-    Ok(Some(VisionStudent::new(tcn, encoder)?))
-}
 
 fn main() -> Result<()> {
     let flags = Flags::parse(&["track", "policy", "episodes", "seed", "no-gif"])?;
@@ -68,8 +51,11 @@ fn main() -> Result<()> {
         }
     };
     let mut policy: Box<dyn Policy> = match which {
-        "student" => match load_student(&track)? {
-            Some(s) => Box::new(s),
+        "student" => match shipped_student(&track)? {
+            Some((s, what)) => {
+                println!("policy: {what}");
+                Box::new(s)
+            }
             None => {
                 println!(
                     "no vision student shipped for `{}`: flying the teacher",

@@ -27,14 +27,14 @@ static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use anyhow::{Context, Result};
-use byol_encoder::Encoder;
+use anyhow::Result;
 use gate_render::{DistractorConfig, RenderSettings, Renderer, RendererConfig};
-use policy_tcn::{MlpActorCritic, TcnStudent, VisionStudent};
+use policy_tcn::MlpActorCritic;
 use race_env::{EvalConfig, EvalReport, Policy, Track, evaluate_with_renderer};
 use serde::Serialize;
 use vision_racing::cli::Flags;
 use vision_racing::manifest::{command_line, git_revision, write_json};
+use vision_racing::models::shipped_student;
 use vision_racing::plot::{Panel, Series, line_panels};
 
 #[derive(Serialize, Default)]
@@ -45,24 +45,6 @@ struct TrackResults {
     state_noise: BTreeMap<String, EvalReport>,
     drift_teacher: Vec<(f32, f64)>,
     drift_student: Vec<(f32, f64)>,
-}
-
-fn student_for(track: &Track) -> Result<Option<VisionStudent>> {
-    let path = format!("models/student-{}.safetensors", track.name);
-    if !std::path::Path::new(&path).exists() {
-        return Ok(None);
-    }
-    let manifest = path.replace(".safetensors", "-manifest.json");
-    let enc = std::fs::read_to_string(&manifest)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| v["encoder"].as_str().map(String::from))
-        .unwrap_or_else(|| "models/encoder.safetensors".into());
-    let s = VisionStudent::new(
-        TcnStudent::load(&path)?,
-        Encoder::load(&enc).with_context(|| enc.clone())?,
-    )?;
-    Ok(Some(s))
 }
 
 fn cell(r: &EvalReport) -> String {
@@ -180,7 +162,7 @@ fn main() -> Result<()> {
         let mut res = TrackResults::default();
         let tpath = format!("models/teacher-{name}.safetensors");
         let mut teacher = MlpActorCritic::load(&tpath).ok();
-        let mut student = student_for(&track)?;
+        let mut student = shipped_student(&track)?.map(|(s, _)| s);
         if let Some(t) = teacher.as_mut() {
             res.teacher = Some(evaluate_with_renderer(t, &base, None)?);
             for &d in &drift {

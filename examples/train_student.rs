@@ -50,14 +50,6 @@ struct Manifest {
     evaluation: EvalReport,
 }
 
-fn better(a: &EvalReport, b: Option<&EvalReport>) -> bool {
-    let Some(b) = b else { return true };
-    if a.successes != b.successes {
-        return a.successes > b.successes;
-    }
-    a.lap_time_mean_s.unwrap_or(f64::INFINITY) < b.lap_time_mean_s.unwrap_or(f64::INFINITY)
-}
-
 fn main() -> Result<()> {
     let flags = Flags::parse(&[
         "track", "rounds", "envs", "steps", "lambda", "encoder", "teacher", "seed", "out",
@@ -184,7 +176,7 @@ fn main() -> Result<()> {
         }
         bar.inc(1);
         all.push(s);
-        if better(&report, best.as_ref()) {
+        if report.better_than(best.as_ref()) {
             student.tcn.save(&out)?;
             best_round = r;
             write_json(

@@ -51,14 +51,6 @@ struct Manifest {
     baseline_lap_time_s: Option<f64>,
 }
 
-fn better(a: &EvalReport, b: Option<&EvalReport>) -> bool {
-    let Some(b) = b else { return true };
-    if a.successes != b.successes {
-        return a.successes > b.successes;
-    }
-    a.lap_time_mean_s.unwrap_or(f64::INFINITY) < b.lap_time_mean_s.unwrap_or(f64::INFINITY)
-}
-
 fn main() -> Result<()> {
     let flags = Flags::parse(&[
         "track",
@@ -174,7 +166,7 @@ fn main() -> Result<()> {
                     )
                 })
                 .collect();
-            if better(&report, best.as_ref()) {
+            if report.better_than(best.as_ref()) {
                 model.save(&out).map_err(ppo::PpoError::Model)?;
                 best_steps = log.env_steps;
                 let manifest = Manifest {

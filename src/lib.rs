@@ -16,6 +16,7 @@ pub mod flight;
 /// update throughput on this 2-core machine. mimalloc reuses them.
 pub type ExampleAllocator = mimalloc::MiMalloc;
 pub mod manifest;
+pub mod models;
 pub mod plot;
 pub mod rollout;
 

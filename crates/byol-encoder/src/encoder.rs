@@ -413,7 +413,8 @@ impl Encoder {
 
 /// Re-initialises every variable of `varmap` from `seed` (candle's CPU
 /// initialisers draw from an unseeded generator): `*.weight` of shape
-/// `[out, fan_in]` from Kaiming-normal `N(0, 2/fan_in)`, biases zero.
+/// `[out, …]` from Kaiming-normal `N(0, 2/fan_in)`, `fan_in` the product of
+/// the other dimensions; biases zero.
 /// Variables are visited in name order, so the result depends on the seed
 /// only.
 pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
@@ -430,8 +431,9 @@ pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
         let var = &data[name];
         let dims = var.dims().to_vec();
         let count: usize = dims.iter().product();
-        let values: Vec<f32> = if name.ends_with("weight") && dims.len() == 2 {
-            let std = (2.0 / dims[1].max(1) as f32).sqrt();
+        let values: Vec<f32> = if name.ends_with("weight") && dims.len() >= 2 {
+            let fan_in: usize = dims[1..].iter().product();
+            let std = (2.0 / fan_in.max(1) as f32).sqrt();
             let normal =
                 rand_distr::Normal::new(0.0f32, std).map_err(|e| EncoderError::Config {
                     field: "init",

@@ -181,36 +181,6 @@ impl std::fmt::Debug for TcnStudent {
     }
 }
 
-/// Re-initialises `varmap` from `seed` (candle's CPU initialisers cannot be
-/// seeded): weights Kaiming-normal over their fan-in (all dimensions but the
-/// first), biases zero, in name order.
-pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
-    use rand::SeedableRng;
-    use rand_distr::Distribution;
-    let data = varmap
-        .data()
-        .lock()
-        .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?;
-    let mut names: Vec<&String> = data.keys().collect();
-    names.sort();
-    let mut rng = rand::rngs::SmallRng::seed_from_u64(seed);
-    for name in names {
-        let var = &data[name];
-        let dims = var.dims().to_vec();
-        let count: usize = dims.iter().product();
-        let values: Vec<f32> = if name.ends_with("weight") && dims.len() >= 2 {
-            let fan_in: usize = dims[1..].iter().product();
-            let normal = rand_distr::Normal::new(0.0f32, (2.0 / fan_in.max(1) as f32).sqrt())
-                .map_err(|e| PolicyError::Config(e.to_string()))?;
-            (0..count).map(|_| normal.sample(&mut rng)).collect()
-        } else {
-            vec![0.0; count]
-        };
-        var.set(&Tensor::from_vec(values, dims, var.device())?)?;
-    }
-    Ok(())
-}
-
 impl TcnStudent {
     /// A freshly initialised student on the CPU, weights drawn from `seed`.
     pub fn new(cfg: TcnConfig, seed: u64) -> Result<Self> {
@@ -242,7 +212,9 @@ impl TcnStudent {
             d = h;
         }
         let head_out = candle_nn::linear(d, cfg.action_dim, vb.pp("head.out"))?;
-        seeded_init(&varmap, seed)?;
+        // Seeded weights (candle's CPU initialisers cannot be seeded).
+        byol_encoder::encoder::seeded_init(&varmap, seed)
+            .map_err(|e| PolicyError::Config(format!("seeded init: {e}")))?;
         let norm = RunningNorm::new(cfg.input_dim());
         Ok(Self {
             cfg,

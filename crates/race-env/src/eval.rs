@@ -124,6 +124,17 @@ pub struct EvalReport {
 }
 
 impl EvalReport {
+    /// Whether this report beats `other` (none: always): more successful
+    /// episodes first, then a lower mean lap time. Used to keep the best
+    /// checkpoint during training.
+    pub fn better_than(&self, other: Option<&EvalReport>) -> bool {
+        let Some(b) = other else { return true };
+        if self.successes != b.successes {
+            return self.successes > b.successes;
+        }
+        self.lap_time_mean_s.unwrap_or(f64::INFINITY) < b.lap_time_mean_s.unwrap_or(f64::INFINITY)
+    }
+
     /// The markdown table header matching [`EvalReport::markdown_row`].
     pub fn markdown_header() -> String {
         "| track | policy | success | lap time (s) | disturbance |\n|---|---|---|---|---|".into()
