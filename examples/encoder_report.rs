@@ -182,10 +182,12 @@ fn scene_for(track: &Track, c: &Condition, seed: u64) -> gate_render::Scene {
     })
 }
 
+/// Cosine similarity of paired rows (embeddings need not be normalised).
 fn cos_rows(a: &[f32], b: &[f32], d: usize) -> Vec<f64> {
+    let dot = |x: &[f32], y: &[f32]| x.iter().zip(y).map(|(p, q)| (p * q) as f64).sum::<f64>();
     a.chunks(d)
         .zip(b.chunks(d))
-        .map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p * q) as f64).sum::<f64>())
+        .map(|(x, y)| dot(x, y) / (dot(x, x) * dot(y, y)).sqrt().max(1e-12))
         .collect()
 }
 

@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 8] [--envs 32] [--steps 300] [--lambda 1.0] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 8] [--envs 32] [--steps 300] [--updates 800] [--lambda 0.1] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -52,12 +52,13 @@ struct Manifest {
 
 fn main() -> Result<()> {
     let flags = Flags::parse(&[
-        "track", "rounds", "envs", "steps", "lambda", "encoder", "teacher", "seed", "out",
+        "track", "rounds", "envs", "steps", "updates", "lambda", "encoder", "teacher", "seed",
+        "out",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let rounds: usize = flags.parse_or("rounds", 8)?;
     let seed: u64 = flags.parse_or("seed", 0)?;
-    let lambda: f64 = flags.parse_or("lambda", 1.0)?;
+    let lambda: f64 = flags.parse_or("lambda", DaggerConfig::default().lambda)?;
     let enc_path = flags
         .get("encoder")
         .unwrap_or("models/encoder.safetensors")
@@ -103,6 +104,7 @@ fn main() -> Result<()> {
     let dcfg = DaggerConfig {
         envs: flags.parse_or("envs", 32)?,
         steps_per_round: flags.parse_or("steps", 300)?,
+        updates: flags.parse_or("updates", 800)?,
         lambda,
         ..Default::default()
     };

@@ -1,8 +1,8 @@
 //! End to end, vision in the loop: DAgger rounds with the shipped circle
 //! teacher, a (seeded, untrained) encoder and a small TCN student reduce
-//! the student's action error on the states it visits, and after a few
-//! rounds the student's actions on a recorded batch are close to the
-//! teacher's. A student whose embedding size does not match the encoder is
+//! the student's action error on the states it visits, and after
+//! training on a recorded batch of teacher flight the student's actions on
+//! it are close to the teacher's. A student whose embedding size does not match the encoder is
 //! refused, naming both sides.
 
 use byol_encoder::{Encoder, EncoderConfig};
@@ -41,7 +41,7 @@ fn dagger_rounds_reduce_the_action_error() {
     let cfg = DaggerConfig {
         envs: 8,
         steps_per_round: 40,
-        epochs: 6,
+        updates: 30,
         batch: 64,
         beta_rounds: 2,
         ..Default::default()
@@ -69,6 +69,50 @@ fn dagger_rounds_reduce_the_action_error() {
         r1.fresh_action_loss
     );
     assert!(r2.action_loss < 0.5 * r0.fresh_action_loss, "{r0:?} {r2:?}");
+}
+
+#[test]
+fn student_and_teacher_agree_on_a_recorded_batch() {
+    let teacher = MlpActorCritic::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/models/teacher-circle.safetensors"
+    ))
+    .expect("shipped teacher");
+    let encoder = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
+    let d = encoder.config().embedding_dim();
+    let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
+    let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
+    // One round with the teacher flying (β = 1) records 8 × 50 labelled
+    // steps with their rendered frames; the student is fitted to them.
+    let cfg = DaggerConfig {
+        envs: 8,
+        steps_per_round: 50,
+        updates: 400,
+        batch: 64,
+        lr: 2e-3,
+        beta_start: 1.0,
+        beta_rounds: 1,
+        lambda: 0.1,
+        ..Default::default()
+    };
+    let mut dagger =
+        Dagger::new(&student, cfg, EnvConfig::for_track(Track::circle()), 11).expect("dagger");
+    let r = dagger
+        .round(&mut student, &teacher, &mut renderer)
+        .expect("round");
+    assert_eq!(r.beta, 1.0);
+    let (la, _) = dagger.aggregate_loss(&student).expect("loss");
+    println!(
+        "recorded batch: L_A {la} after training, {} untrained",
+        r.fresh_action_loss
+    );
+    // Agreement: the mean squared action error over the recorded batch
+    // (actions in [−1, 1]) falls to a small fraction of the untrained one.
+    assert!(
+        la < 0.02 && la < 0.1 * r.fresh_action_loss,
+        "L_A on the recorded batch {la} (untrained {})",
+        r.fresh_action_loss
+    );
 }
 
 #[test]

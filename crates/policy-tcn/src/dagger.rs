@@ -8,8 +8,9 @@
 //! the student flies alone). Every visited step is labelled with the
 //! teacher's action (clamped to [−1, 1], as the env applies it) and latent
 //! ē_t, appended to the aggregated dataset, and
-//! the student is retrained on all of it for `epochs` passes with
-//! `L = L_A + λ·L_E`. Images are embedded once, when rendered, by the
+//! the student is retrained on all of it for `updates` minibatches (a
+//! fixed count per round, so rounds do not slow down as the data grows)
+//! with `L = L_A + λ·L_E`. Images are embedded once, when rendered, by the
 //! frozen encoder; the dataset stores the per-step features `[z_t, s̄_t]`
 //! and a link to the previous step of the same episode, and windows are
 //! rebuilt from the links at training time.
@@ -42,13 +43,17 @@ pub struct DaggerConfig {
     pub beta_start: f64,
     /// Rounds over which β falls to 0 (default: 4).
     pub beta_rounds: usize,
-    /// Training passes over the aggregated data per round (default: 8).
-    pub epochs: usize,
+    /// Minibatch updates on the aggregated data per round, drawn from
+    /// reshuffled passes over it (default: 800).
+    pub updates: usize,
     /// Minibatch size (default: 256).
     pub batch: usize,
     /// AdamW learning rate (default: 1e-3).
     pub lr: f64,
-    /// Weight λ of the latent loss L_E (default: 1.0; 0 is the ablation).
+    /// Weight λ of the latent loss L_E (default: 0.1; 0 is the ablation).
+    /// The teacher's latent has a larger scale than its actions (L_E ≈ 0.3
+    /// against L_A ≈ 0.02 late in training on circle), so 0.1 keeps the
+    /// action loss from being drowned out.
     pub lambda: f64,
     /// Largest aggregated dataset; the oldest steps are dropped beyond it
     /// (default: 400 000).
@@ -62,10 +67,10 @@ impl Default for DaggerConfig {
             steps_per_round: 300,
             beta_start: 1.0,
             beta_rounds: 4,
-            epochs: 8,
+            updates: 800,
             batch: 256,
             lr: 1e-3,
-            lambda: 1.0,
+            lambda: 0.1,
             max_samples: 400_000,
         }
     }
@@ -80,9 +85,9 @@ pub struct RoundStats {
     pub beta: f64,
     /// Steps in the aggregated dataset after the round.
     pub samples: usize,
-    /// Mean action loss L_A over the last training pass.
+    /// Mean action loss L_A over the last quarter of the round's updates.
     pub action_loss: f32,
-    /// Mean latent loss L_E over the last training pass.
+    /// Mean latent loss L_E over the last quarter of the round's updates.
     pub latent_loss: f32,
     /// Action loss of the student on this round's fresh steps, before
     /// training on them (how well it imitates where it actually flies).
@@ -134,9 +139,9 @@ impl Dagger {
         env_cfg: EnvConfig,
         seed: u64,
     ) -> Result<Self> {
-        if cfg.envs == 0 || cfg.steps_per_round == 0 || cfg.batch == 0 {
+        if cfg.envs == 0 || cfg.steps_per_round == 0 || cfg.batch == 0 || cfg.updates == 0 {
             return Err(PolicyError::Config(
-                "DaggerConfig: envs, steps_per_round and batch must be > 0".into(),
+                "DaggerConfig: envs, steps_per_round, batch and updates must be > 0".into(),
             ));
         }
         let env = RaceVecEnv::new(env_cfg, cfg.envs, seed)
@@ -163,6 +168,13 @@ impl Dagger {
     /// Steps in the aggregated dataset.
     pub fn samples(&self) -> usize {
         self.data.prev.len()
+    }
+
+    /// Mean `(L_A, L_E)` of `student` over the whole aggregated dataset
+    /// (how closely it imitates the teacher on every recorded step).
+    pub fn aggregate_loss(&self, student: &VisionStudent) -> Result<(f32, f32)> {
+        let idx: Vec<usize> = (0..self.samples()).collect();
+        self.eval_loss(student, &idx)
     }
 
     /// β of round `r`.
@@ -331,36 +343,42 @@ impl Dagger {
         // Retrain on everything.
         let (h, dev) = (tc.history, student.tcn.device().clone());
         let mut idx: Vec<usize> = (0..self.samples()).collect();
-        let mut last_la = 0.0;
-        let mut last_le = 0.0;
-        for _ in 0..self.cfg.epochs {
-            idx.shuffle(&mut self.rng);
-            let (mut sa, mut se, mut k) = (0.0f64, 0.0f64, 0usize);
-            for chunk in idx.chunks(self.cfg.batch) {
-                let (x, ya, yl) = self.batch(chunk, h, c, l)?;
-                let xt = student.tcn.normalized_windows(&x)?;
-                let out = student.tcn.forward(&xt)?;
-                let (loss, la, le) = imitation_loss(
-                    &out,
-                    &Tensor::from_vec(ya, (chunk.len(), ACTION_DIM), &dev)?,
-                    &Tensor::from_vec(yl, (chunk.len(), l), &dev)?,
-                    self.cfg.lambda,
-                )?;
-                let v = loss.to_scalar::<f32>()?;
-                if !v.is_finite() {
-                    return Err(PolicyError::Config(format!(
-                        "non-finite imitation loss {v} in round {}",
-                        self.round
-                    )));
-                }
-                self.opt.backward_step(&loss)?;
+        idx.shuffle(&mut self.rng);
+        let mut pos = 0;
+        let tail = self.cfg.updates - self.cfg.updates / 4;
+        let (mut sa, mut se, mut k) = (0.0f64, 0.0f64, 0usize);
+        for u in 0..self.cfg.updates {
+            if pos + self.cfg.batch > idx.len() {
+                idx.shuffle(&mut self.rng);
+                pos = 0;
+            }
+            let chunk = &idx[pos..(pos + self.cfg.batch).min(idx.len())];
+            pos += chunk.len();
+            let (x, ya, yl) = self.batch(chunk, h, c, l)?;
+            let xt = student.tcn.normalized_windows(&x)?;
+            let out = student.tcn.forward(&xt)?;
+            let (loss, la, le) = imitation_loss(
+                &out,
+                &Tensor::from_vec(ya, (chunk.len(), ACTION_DIM), &dev)?,
+                &Tensor::from_vec(yl, (chunk.len(), l), &dev)?,
+                self.cfg.lambda,
+            )?;
+            let v = loss.to_scalar::<f32>()?;
+            if !v.is_finite() {
+                return Err(PolicyError::Config(format!(
+                    "non-finite imitation loss {v} in round {}",
+                    self.round
+                )));
+            }
+            self.opt.backward_step(&loss)?;
+            if u >= tail {
                 sa += la.to_scalar::<f32>()? as f64;
                 se += le.to_scalar::<f32>()? as f64;
                 k += 1;
             }
-            last_la = (sa / k.max(1) as f64) as f32;
-            last_le = (se / k.max(1) as f64) as f32;
         }
+        let last_la = (sa / k.max(1) as f64) as f32;
+        let last_le = (se / k.max(1) as f64) as f32;
         let stats = RoundStats {
             round: self.round,
             beta,

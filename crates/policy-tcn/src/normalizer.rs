@@ -74,8 +74,19 @@ impl RunningNorm {
 
     /// Normalises a flat batch (statistics unchanged).
     pub fn normalize(&self, batch: &[f32]) -> Vec<f32> {
+        self.normalize_with_floor(batch, 0.0)
+    }
+
+    /// Normalises a flat batch dividing by at least `min_std`: a dimension
+    /// that barely varies in the data seen (an image region that rarely
+    /// holds a gate) is not blown up to unit variance.
+    pub fn normalize_with_floor(&self, batch: &[f32], min_std: f64) -> Vec<f32> {
         let d = self.dim();
-        let inv: Vec<f64> = self.var.iter().map(|v| 1.0 / (v + EPS).sqrt()).collect();
+        let inv: Vec<f64> = self
+            .var
+            .iter()
+            .map(|v| 1.0 / (v + EPS).sqrt().max(min_std))
+            .collect();
         batch
             .iter()
             .enumerate()

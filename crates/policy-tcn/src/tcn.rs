@@ -24,12 +24,12 @@ use crate::error::{PolicyError, Result};
 use crate::normalizer::RunningNorm;
 
 /// Architecture of a [`TcnStudent`].
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TcnConfig {
     /// Size of the image embedding z (default: 156, `byol_encoder`'s).
     pub embedding_dim: usize,
-    /// Size of the partial state s̄ (default: 15, `race_env::STUDENT_STATE_DIM`).
+    /// Size of the partial state s̄ (default: `race_env::STUDENT_STATE_DIM`, 22).
     pub state_dim: usize,
     /// Steps of history the network reads (default: 16).
     pub history: usize,
@@ -45,13 +45,21 @@ pub struct TcnConfig {
     pub head_hidden: Vec<usize>,
     /// Action size (default: 4).
     pub action_dim: usize,
+    /// Smallest standard deviation the input normalisation divides by
+    /// (default: 1, so inputs are centred and only ever scaled down).
+    /// The l2-normalised embedding's dimensions vary by a few hundredths;
+    /// scaled up to unit variance their noise swamped the state:
+    /// `student_probe` on circle (9 600 teacher steps, 800 updates)
+    /// measured a held-out action error of 0.044 with z + s̄ at floor 0
+    /// (0.018 at 0.1), 0.0058 at 1, against 0.0095 with s̄ alone.
+    pub min_input_std: f64,
 }
 
 impl Default for TcnConfig {
     fn default() -> Self {
         Self {
             embedding_dim: 156,
-            state_dim: 15,
+            state_dim: race_env::STUDENT_STATE_DIM,
             history: 16,
             channels: 64,
             kernel_size: 3,
@@ -59,6 +67,7 @@ impl Default for TcnConfig {
             latent_dim: 128,
             head_hidden: vec![128],
             action_dim: 4,
+            min_input_std: 1.0,
         }
     }
 }
@@ -94,6 +103,12 @@ impl TcnConfig {
         }
         if self.kernel_size == 0 {
             return bad("kernel_size", "must be > 0".into());
+        }
+        if !(self.min_input_std.is_finite() && self.min_input_std >= 0.0) {
+            return bad(
+                "min_input_std",
+                format!("must be finite and >= 0, got {}", self.min_input_std),
+            );
         }
         if self.dilations.is_empty() || self.dilations.contains(&0) {
             return bad(
@@ -260,7 +275,7 @@ impl TcnStudent {
             if row.iter().all(|v| *v == 0.0) {
                 out.extend_from_slice(row);
             } else {
-                out.extend(self.norm.normalize(row));
+                out.extend(self.norm.normalize_with_floor(row, self.cfg.min_input_std));
             }
         }
         let b = windows.len() / (h * c);

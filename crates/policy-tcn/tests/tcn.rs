@@ -18,6 +18,7 @@ fn small() -> TcnConfig {
         latent_dim: 6,
         head_hidden: vec![16],
         action_dim: 4,
+        min_input_std: 1.0,
     }
 }
 
@@ -157,10 +158,15 @@ fn checkpoint_round_trip_and_mismatch() {
     )
     .expect("write");
     match TcnStudent::load(&path) {
-        Err(PolicyError::TensorShape { name, .. }) => assert!(
-            name.starts_with("tcn.") || name.starts_with("latent"),
-            "{name}"
-        ),
+        // Which tensor is reported first depends on the map's order: one
+        // of a different shape, or the residual projection a 12-channel
+        // net needs and the 8-channel checkpoint lacks.
+        Err(PolicyError::TensorShape { name, .. } | PolicyError::MissingTensor { name, .. }) => {
+            assert!(
+                name.starts_with("tcn.") || name.starts_with("latent"),
+                "{name}"
+            )
+        }
         other => panic!("mismatch accepted: {other:?}"),
     }
     // Windows of the wrong size are a typed error.

@@ -17,10 +17,13 @@
 //! The position used for `next_gate` is the *estimated* one: the truth plus
 //! the simulated VIO drift when [`Disturbances::position_drift_m_s`] > 0.
 //!
-//! Student state s̄, [`STUDENT_STATE_DIM`] = 15 floats (no position, no
+//! Student state s̄, [`STUDENT_STATE_DIM`] = 22 floats (no position, no
 //! gates), slices in [`STUDENT_LAYOUT`]: `rotation` (9), `velocity` (3),
-//! `specific_force` (3, the accelerometer in the body frame, m/s²), each
-//! with optional Gaussian noise ([`Disturbances::state_noise_std`]).
+//! `body_rates` (3, the gyro), `specific_force` (3, the accelerometer in
+//! the body frame, m/s²), each with optional Gaussian noise
+//! ([`Disturbances::state_noise_std`]), and `prev_action` (4, the command
+//! the drone last executed, as the teacher sees it; known exactly, so
+//! never noised).
 //!
 //! # Actions
 //!
@@ -57,7 +60,7 @@ use crate::track::{DRONE_RADIUS_M, Track};
 /// Floats in one teacher observation.
 pub const TEACHER_OBS_DIM: usize = 43;
 /// Floats in one student state s̄.
-pub const STUDENT_STATE_DIM: usize = 15;
+pub const STUDENT_STATE_DIM: usize = 22;
 /// Floats in one action.
 pub const ACTION_DIM: usize = 4;
 
@@ -72,10 +75,12 @@ pub const TEACHER_LAYOUT: [(&str, std::ops::Range<usize>); 6] = [
 ];
 
 /// Named slices of the student state.
-pub const STUDENT_LAYOUT: [(&str, std::ops::Range<usize>); 3] = [
+pub const STUDENT_LAYOUT: [(&str, std::ops::Range<usize>); 5] = [
     ("rotation", 0..9),
     ("velocity", 9..12),
-    ("specific_force", 12..15),
+    ("body_rates", 12..15),
+    ("specific_force", 15..18),
+    ("prev_action", 18..22),
 ];
 
 /// Which observation [`RaceVecEnv`] writes through the [`VecEnv`] trait.
@@ -174,8 +179,9 @@ impl RewardTerms {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Disturbances {
-    /// Std of the Gaussian noise added to every component of the student
-    /// state (default: 0; the paper tests 0.04–0.28).
+    /// Std of the Gaussian noise added to every sensed component of the
+    /// student state, all but `prev_action` (default: 0; the paper tests
+    /// 0.04–0.28).
     pub state_noise_std: f32,
     /// Rate at which the position the teacher observes drifts from the truth
     /// (m/s), in a random direction drawn per episode (default: 0).
@@ -775,9 +781,11 @@ impl Shared {
         let r = Mat3::from_quat(q.quat_world_from_body.as_quat());
         out[0..9].copy_from_slice(&r.transpose().to_cols_array());
         out[9..12].copy_from_slice(&q.vel_world.as_vec3().to_array());
-        out[12..15].copy_from_slice(&e.specific_force.to_array());
+        out[12..15].copy_from_slice(&q.body_rates_rad_s.as_vec3().to_array());
+        out[15..18].copy_from_slice(&e.specific_force.to_array());
+        out[18..22].copy_from_slice(&e.prev_action);
         if self.cfg.disturbances.state_noise_std > 0.0 {
-            for v in out.iter_mut() {
+            for v in out[..18].iter_mut() {
                 *v += self.noise.sample(&mut e.rng);
             }
         }
@@ -1097,4 +1105,12 @@ pub fn teacher_slice<'a>(obs: &'a [f32], name: &str) -> Option<&'a [f32]> {
         .iter()
         .find(|(n, _)| *n == name)
         .map(|(_, r)| &obs[r.clone()])
+}
+
+/// Student-state helper: the slice named `name` of one student state.
+pub fn student_slice<'a>(state: &'a [f32], name: &str) -> Option<&'a [f32]> {
+    STUDENT_LAYOUT
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, r)| &state[r.clone()])
 }

@@ -12,7 +12,8 @@ pub use baseline::{BaselineConfig, BaselinePolicy};
 pub use env::{
     ACTION_DIM, ActionMapping, Disturbances, EnvConfig, EpisodeEnd, EpisodeStats, InitConfig,
     ObsKind, ProgressMode, RaceVecEnv, RewardConfig, RewardTerms, STUDENT_LAYOUT,
-    STUDENT_STATE_DIM, StepBuffers, TEACHER_LAYOUT, TEACHER_OBS_DIM, VecEnv,
+    STUDENT_STATE_DIM, StepBuffers, TEACHER_LAYOUT, TEACHER_OBS_DIM, VecEnv, student_slice,
+    teacher_slice,
 };
 pub use error::{RaceError, Result};
 pub use eval::{EvalConfig, EvalReport, Failure, evaluate, evaluate_with_renderer};

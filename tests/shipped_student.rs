@@ -1,0 +1,44 @@
+//! End to end, vision in the loop: the students shipped in `models/`
+//! (trained by the `train_student` example) load with the encoder their
+//! manifests name and race their tracks from the camera and partial state
+//! under the evaluation protocol (start jitter ±0.1 m, lavapipe rendering
+//! every control step), every episode successful, with a lap time close to
+//! their teacher's.
+
+use gate_render::{Renderer, RendererConfig};
+use policy_tcn::MlpActorCritic;
+use race_env::{EvalConfig, Track, evaluate, evaluate_with_renderer};
+
+fn check(track: Track) {
+    let root = env!("CARGO_MANIFEST_DIR");
+    std::env::set_current_dir(root).expect("cd to the workspace root");
+    let (mut student, what) = vision_racing::models::shipped_student(&track)
+        .expect("shipped student loads")
+        .unwrap_or_else(|| panic!("no student shipped for {}", track.name));
+    let mut cfg = EvalConfig::for_track(track.clone());
+    cfg.episodes = 5;
+    let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
+    let report = evaluate_with_renderer(&mut student, &cfg, Some(&mut renderer)).expect("student");
+    assert_eq!(
+        report.successes, 5,
+        "{}: {what}: {:?}",
+        track.name, report.failures
+    );
+    let mut teacher = MlpActorCritic::load(format!("models/teacher-{}.safetensors", track.name))
+        .expect("shipped teacher");
+    let t = evaluate(&mut teacher, &cfg).expect("teacher");
+    let (s, t) = (
+        report.lap_time_mean_s.expect("student lap"),
+        t.lap_time_mean_s.expect("teacher lap"),
+    );
+    assert!(
+        s < 1.05 * t,
+        "{}: student lap {s:.2} s vs teacher {t:.2} s",
+        track.name
+    );
+}
+
+#[test]
+fn shipped_circle_student_races_from_images() {
+    check(Track::circle());
+}
