@@ -16,8 +16,9 @@
 //! - the drift figure: teacher and student success rate against position
 //!   drift (the student does not observe position).
 //!
-//! A track without a shipped student gets "no student" cells; nothing is
-//! filled in by hand. The embedding-alignment figure comes from
+//! Each track's row is followed by the paper's for comparison (its Tables
+//! I–III, Flightmare). A track without a shipped student gets "no student"
+//! cells; nothing of ours is filled in by hand. The embedding-alignment figure comes from
 //! `encoder_report`. The full run renders every step of every episode of
 //! the student (about 10 × 20 evaluations per track).
 
@@ -45,6 +46,42 @@ struct TrackResults {
     state_noise: BTreeMap<String, EvalReport>,
     drift_teacher: Vec<(f32, f64)>,
     drift_student: Vec<(f32, f64)>,
+}
+
+/// The paper's student success rates, Table II, in the order of the
+/// disturbances below (brightness 0.5, 0.8, hue −0.5, +0.5, 10/60 blue
+/// boxes, 10/60 random objects).
+fn paper_table2(track: &str) -> Option<[f64; 8]> {
+    match track {
+        "circle" => Some([1.0; 8]),
+        "figure8" => Some([0.8, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.6]),
+        "splits" => Some([1.0, 1.0, 1.0, 1.0, 1.0, 0.9, 1.0, 1.0]),
+        _ => None,
+    }
+}
+
+/// The paper's student success rate with state noise of std `sd`, Table III.
+fn paper_table3(track: &str, sd: f32) -> Option<f64> {
+    let col = [0.04, 0.12, 0.20, 0.28]
+        .iter()
+        .position(|v| (v - sd).abs() < 1e-4)?;
+    let row = match track {
+        "circle" => [1.0, 1.0, 1.0, 0.3],
+        "figure8" => [1.0, 1.0, 1.0, 0.5],
+        "splits" => [1.0, 0.7, 0.4, 0.0],
+        _ => return None,
+    };
+    Some(row[col])
+}
+
+/// The paper's Table I lap times (s): state-based teacher, vision student.
+fn paper_table1(track: &str) -> Option<(&'static str, &'static str)> {
+    match track {
+        "circle" => Some(("4.97 ± 0.01", "4.95 ± 0.01")),
+        "figure8" => Some(("6.84 ± 0.05", "6.76 ± 0.01")),
+        "splits" => Some(("8.74 ± 0.01", "8.58 ± 0.01")),
+        _ => None,
+    }
 }
 
 fn cell(r: &EvalReport) -> String {
@@ -234,6 +271,9 @@ fn main() -> Result<()> {
             s.map_or("no student".into(), lap),
             s.map_or("–".into(), cell)
         )?;
+        if let Some((t, s)) = paper_table1(name) {
+            writeln!(md, "| {name} (paper) | {t} | 1.0 | {s} | 1.0 |")?;
+        }
     }
     writeln!(
         md,
@@ -254,6 +294,13 @@ fn main() -> Result<()> {
             )?;
         }
         writeln!(md)?;
+        if let Some(p) = paper_table2(name) {
+            write!(md, "| {name} (paper) |")?;
+            for v in p.iter().take(disturbances.len()) {
+                write!(md, " {v:.1} |")?;
+            }
+            writeln!(md)?;
+        }
     }
     writeln!(
         md,
@@ -273,6 +320,15 @@ fn main() -> Result<()> {
                 r.state_noise
                     .get(&format!("{sd:.2}"))
                     .map_or("no student".into(), cell)
+            )?;
+        }
+        writeln!(md)?;
+        write!(md, "| {name} (paper) |")?;
+        for &sd in &noise {
+            write!(
+                md,
+                " {} |",
+                paper_table3(name, sd).map_or("–".into(), |v| format!("{v:.1}"))
             )?;
         }
         writeln!(md)?;

@@ -51,7 +51,8 @@ pub struct TcnConfig {
     /// scaled up to unit variance their noise swamped the state:
     /// `student_probe` on circle (9 600 teacher steps, 800 updates)
     /// measured a held-out action error of 0.044 with z + s̄ at floor 0
-    /// (0.018 at 0.1), 0.0058 at 1, against 0.0095 with s̄ alone.
+    /// (0.018 at 0.1), 0.0058 at 1, against 0.0095 with s̄ alone (at
+    /// floor 0).
     pub min_input_std: f64,
 }
 
