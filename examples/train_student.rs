@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 8] [--envs 32] [--steps 300] [--updates 800] [--lambda 0.1] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 8] [--envs 32] [--steps 300] [--updates 800] [--lambda 0.1] [--augment 0.5] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -53,7 +53,7 @@ struct Manifest {
 fn main() -> Result<()> {
     let flags = Flags::parse(&[
         "track", "rounds", "envs", "steps", "updates", "lambda", "encoder", "teacher", "seed",
-        "out",
+        "out", "augment",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let rounds: usize = flags.parse_or("rounds", 8)?;
@@ -65,9 +65,13 @@ fn main() -> Result<()> {
         .to_string();
     let default_teacher = format!("models/teacher-{}.safetensors", track.name);
     let teacher_path = flags.get("teacher").unwrap_or(&default_teacher).to_string();
+    let augment: f64 = flags.parse_or("augment", 0.0)?;
     let mut suffix = String::new();
     if lambda == 0.0 {
         suffix += "-lambda0";
+    }
+    if augment > 0.0 {
+        suffix += "-aug";
     }
     let enc_stem = std::path::Path::new(&enc_path)
         .file_stem()
@@ -105,6 +109,7 @@ fn main() -> Result<()> {
         envs: flags.parse_or("envs", 32)?,
         steps_per_round: flags.parse_or("steps", 300)?,
         updates: flags.parse_or("updates", 800)?,
+        augment_prob: augment,
         lambda,
         ..Default::default()
     };

@@ -131,3 +131,48 @@ fn mismatched_embedding_size_names_both_sides() {
         other => panic!("accepted: {other:?}"),
     }
 }
+
+#[test]
+fn augmented_episodes_change_what_the_student_sees() {
+    let teacher = MlpActorCritic::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/models/teacher-circle.safetensors"
+    ))
+    .expect("shipped teacher");
+    let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
+    let mut fresh = Vec::new();
+    for prob in [0.0, 1.0] {
+        let encoder = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
+        let d = encoder.config().embedding_dim();
+        let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
+        let cfg = DaggerConfig {
+            envs: 4,
+            steps_per_round: 10,
+            updates: 1,
+            batch: 16,
+            augment_prob: prob,
+            ..Default::default()
+        };
+        let mut dagger =
+            Dagger::new(&student, cfg, EnvConfig::for_track(Track::circle()), 3).expect("dagger");
+        // β = 1: the teacher flies the same states either way, so only
+        // the student's view of them differs.
+        let r = dagger
+            .round(&mut student, &teacher, &mut renderer)
+            .expect("round");
+        fresh.push(r.fresh_action_loss);
+    }
+    assert_ne!(
+        fresh[0], fresh[1],
+        "augmentation left the features unchanged"
+    );
+    let encoder = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
+    let student = VisionStudent::new(small_student(156), encoder).expect("student");
+    let bad = DaggerConfig {
+        augment_prob: 1.5,
+        ..Default::default()
+    };
+    let err = Dagger::new(&student, bad, EnvConfig::for_track(Track::circle()), 3)
+        .expect_err("augment_prob 1.5 accepted");
+    assert!(err.to_string().contains("augment_prob"), "{err}");
+}

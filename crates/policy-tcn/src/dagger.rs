@@ -58,6 +58,12 @@ pub struct DaggerConfig {
     /// Largest aggregated dataset; the oldest steps are dropped beyond it
     /// (default: 400 000).
     pub max_samples: usize,
+    /// Share of rollout episodes whose frames the student sees through the
+    /// encoder's training augmentations (random convolution,
+    /// cutout-color), one fixed draw per episode (default: 0).
+    pub augment_prob: f64,
+    /// The augmentations used for those episodes.
+    pub augment: byol_encoder::AugmentConfig,
 }
 
 impl Default for DaggerConfig {
@@ -72,6 +78,8 @@ impl Default for DaggerConfig {
             lr: 1e-3,
             lambda: 0.1,
             max_samples: 400_000,
+            augment_prob: 0.0,
+            augment: byol_encoder::AugmentConfig::default(),
         }
     }
 }
@@ -143,6 +151,12 @@ impl Dagger {
             return Err(PolicyError::Config(
                 "DaggerConfig: envs, steps_per_round, batch and updates must be > 0".into(),
             ));
+        }
+        if !(0.0..=1.0).contains(&cfg.augment_prob) {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: augment_prob must be in [0, 1], got {}",
+                cfg.augment_prob
+            )));
         }
         let env = RaceVecEnv::new(env_cfg, cfg.envs, seed)
             .map_err(|e| PolicyError::Config(e.to_string()))?;
@@ -272,6 +286,8 @@ impl Dagger {
             student.reset_env(i);
         }
         let mut last: Vec<usize> = vec![usize::MAX; n];
+        // Per-env augmentation seed of the current episode (None: clean).
+        let mut aug: Vec<Option<u64>> = (0..n).map(|_| self.draw_augment()).collect();
         let mut buf = StepBuffers::new(n, TEACHER_OBS_DIM);
         let mut state = vec![0f32; n * STUDENT_STATE_DIM];
         let mut images = ImageBatch::default();
@@ -298,6 +314,9 @@ impl Dagger {
             renderer
                 .render_into(&self.env.body_poses(), &self.render, &mut images)
                 .map_err(gerr)?;
+            if aug.iter().any(Option::is_some) {
+                self.augment_images(&mut images, &aug);
+            }
             let feats = student.step_features(&images, &state)?;
             student.push(&feats);
             student.act_from_history(&mut student_actions)?;
@@ -330,6 +349,7 @@ impl Dagger {
                 if buf.terminated[i] || buf.truncated[i] {
                     student.reset_env(i);
                     last[i] = usize::MAX;
+                    aug[i] = self.draw_augment();
                 }
             }
         }
@@ -392,6 +412,26 @@ impl Dagger {
         };
         self.round += 1;
         Ok(stats)
+    }
+
+    fn draw_augment(&mut self) -> Option<u64> {
+        (self.cfg.augment_prob > 0.0 && self.rng.random::<f64>() < self.cfg.augment_prob)
+            .then(|| self.rng.random())
+    }
+
+    /// Applies each env's episode augmentation to its frame in place.
+    fn augment_images(&self, images: &mut ImageBatch, aug: &[Option<u64>]) {
+        let (h, w) = (images.height, images.width);
+        let len = h * w * 3;
+        for (i, seed) in aug.iter().enumerate() {
+            let Some(seed) = seed else { continue };
+            let px = &mut images.data[i * len..(i + 1) * len];
+            let f: Vec<f32> = px.iter().map(|&b| b as f32 / 255.0).collect();
+            let out = byol_encoder::augment_batch(&f, 1, h, w, &self.cfg.augment, *seed);
+            for (d, v) in px.iter_mut().zip(out) {
+                *d = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+            }
+        }
     }
 
     /// Drops the oldest steps beyond `max_samples`, re-linking the rest.
