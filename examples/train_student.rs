@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 8] [--envs 32] [--steps 300] [--updates 800] [--lambda 0.1] [--augment 0.5] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 800] [--lambda 0.1] [--augment 0.5] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -56,7 +56,7 @@ fn main() -> Result<()> {
         "out", "augment",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
-    let rounds: usize = flags.parse_or("rounds", 8)?;
+    let rounds: usize = flags.parse_or("rounds", 10)?;
     let seed: u64 = flags.parse_or("seed", 0)?;
     let lambda: f64 = flags.parse_or("lambda", DaggerConfig::default().lambda)?;
     let enc_path = flags
@@ -65,13 +65,15 @@ fn main() -> Result<()> {
         .to_string();
     let default_teacher = format!("models/teacher-{}.safetensors", track.name);
     let teacher_path = flags.get("teacher").unwrap_or(&default_teacher).to_string();
-    let augment: f64 = flags.parse_or("augment", 0.0)?;
+    // The shipped students see half their rollout episodes through the
+    // encoder's training augmentations; `--augment 0` is the ablation.
+    let augment: f64 = flags.parse_or("augment", 0.5)?;
     let mut suffix = String::new();
     if lambda == 0.0 {
         suffix += "-lambda0";
     }
-    if augment > 0.0 {
-        suffix += "-aug";
+    if augment == 0.0 {
+        suffix += "-noaug";
     }
     let enc_stem = std::path::Path::new(&enc_path)
         .file_stem()
