@@ -5,13 +5,14 @@
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
 //! the camera for every env at every control step, embeds the frames,
-//! mixes teacher and student actions (β from 1 to 0 over the first rounds),
-//! labels every step with the teacher's action and latent, aggregates and
+//! mixes teacher and student actions (β from 1 to 0 over the first rounds;
+//! in half of the episodes, `--augment`, the student sees its frames
+//! through the encoder's training augmentations), labels every step with the teacher's action and latent, aggregates and
 //! retrains the TCN with `L_A + λ·L_E`. After every round the student
 //! flies the evaluation protocol with the renderer in the loop (10
 //! episodes, ±0.1 m start jitter); the best round is saved to
-//! `models/student-<track>.safetensors` (`-lambda0` / `-<encoder name>`
-//! suffixes for the ablations) with a manifest (command, seed, git
+//! `models/student-<track>.safetensors` (`-lambda0` / `-noaug` /
+//! `-<encoder name>` suffixes for the ablations) with a manifest (command, seed, git
 //! revision, teacher, encoder, rounds, wall time, evaluation report).
 //! Per-round metrics go to `results/train_student-<track>.csv`.
 
