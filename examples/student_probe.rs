@@ -76,15 +76,7 @@ fn record(
     let mut rec = Recording::default();
     let d = encoder.config().embedding_dim();
     for _ in 0..steps {
-        let out = teacher.forward(&teacher.normalized_input(&obs)?)?;
-        let ta: Vec<f32> = out
-            .mean
-            .flatten_all()?
-            .to_vec1::<f32>()?
-            .into_iter()
-            .map(|v| v.clamp(-1.0, 1.0))
-            .collect();
-        let tl: Vec<f32> = out.latent.flatten_all()?.to_vec1()?;
+        let (ta, tl) = teacher.labels(&obs)?;
         env.write_student_state(&mut state)?;
         renderer.render_into(&env.body_poses(), &RenderSettings::default(), &mut images)?;
         let z = encoder.embed_vec(&images)?;

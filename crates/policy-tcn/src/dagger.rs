@@ -296,19 +296,8 @@ impl Dagger {
         let (mut episodes, mut finished) = (0usize, 0usize);
         let t0 = std::time::Instant::now();
         for _ in 0..self.cfg.steps_per_round {
-            // Teacher labels.
-            let x = teacher.normalized_input(&obs)?;
-            let out = teacher.forward(&x)?;
-            // The env clamps actions to [−1, 1]; so do the labels (the
-            // teacher's raw mean can lie beyond, where only its sign acts).
-            let ta: Vec<f32> = out
-                .mean
-                .flatten_all()?
-                .to_vec1::<f32>()?
-                .into_iter()
-                .map(|v| v.clamp(-1.0, 1.0))
-                .collect();
-            let tl: Vec<f32> = out.latent.flatten_all()?.to_vec1()?;
+            // Teacher labels (actions clamped as the env applies them).
+            let (ta, tl) = teacher.labels(&obs)?;
             // Student inputs and actions.
             self.env.write_student_state(&mut state).map_err(rerr)?;
             renderer

@@ -263,6 +263,21 @@ impl MlpActorCritic {
         Ok(Tensor::from_vec(x, (obs.len() / d, d), &self.device)?)
     }
 
+    /// Imitation labels of raw observations `[n × obs_dim]`: the mean
+    /// action clamped to [−1, 1] (as the env applies it; beyond, only the
+    /// sign acts) and the latent ē, as flat rows.
+    pub fn labels(&self, obs: &[f32]) -> Result<(Vec<f32>, Vec<f32>)> {
+        let out = self.forward(&self.normalized_input(obs)?)?;
+        let actions = out
+            .mean
+            .flatten_all()?
+            .to_vec1::<f32>()?
+            .into_iter()
+            .map(|v| v.clamp(-1.0, 1.0))
+            .collect();
+        Ok((actions, out.latent.flatten_all()?.to_vec1()?))
+    }
+
     /// Forward pass on normalised inputs `[B, obs_dim]`.
     pub fn forward(&self, x: &Tensor) -> Result<ActorCriticOutput> {
         let act = self.cfg.activation;
