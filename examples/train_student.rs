@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 800] [--lambda 0.1] [--augment 0.5] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 800] [--lambda 0.1] [--augment 0.5] [--takeover 0] [--lr-final <lr>] [--state-noise 0] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -15,6 +15,15 @@
 //! `-<encoder name>` suffixes for the ablations) with a manifest (command, seed, git
 //! revision, teacher, encoder, rounds, wall time, evaluation report).
 //! Per-round metrics go to `results/train_student-<track>.csv`.
+//!
+//! `--takeover D` lets the teacher fly any rollout step where the
+//! student's action is more than D (L2, normalised units) from its own
+//! (SafeDAgger-style; the step is still recorded and labelled), and
+//! `--lr-final F` anneals the learning rate from 1e-3 to F along a cosine
+//! within every round (see `policy_tcn::DaggerConfig`). `--state-noise S`
+//! adds Gaussian noise of std S to the student's sensed state in the
+//! rollouts (the teacher's labels stay clean), so the student learns to
+//! act on noisy estimates (Table III).
 
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
@@ -53,8 +62,20 @@ struct Manifest {
 
 fn main() -> Result<()> {
     let flags = Flags::parse(&[
-        "track", "rounds", "envs", "steps", "updates", "lambda", "encoder", "teacher", "seed",
-        "out", "augment",
+        "track",
+        "rounds",
+        "envs",
+        "steps",
+        "updates",
+        "lambda",
+        "encoder",
+        "teacher",
+        "seed",
+        "out",
+        "augment",
+        "takeover",
+        "lr-final",
+        "state-noise",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let rounds: usize = flags.parse_or("rounds", 10)?;
@@ -113,6 +134,11 @@ fn main() -> Result<()> {
         steps_per_round: flags.parse_or("steps", 300)?,
         updates: flags.parse_or("updates", 800)?,
         augment_prob: augment,
+        takeover: flags.parse_or("takeover", 0.0)?,
+        lr_final: flags
+            .get("lr-final")
+            .map(|_| flags.parse_or("lr-final", 0.0))
+            .transpose()?,
         lambda,
         ..Default::default()
     };
@@ -120,6 +146,7 @@ fn main() -> Result<()> {
     // Half of the rollouts start along the track, so every segment is seen
     // from the first round on.
     env_cfg.init.along_track_prob = 0.5;
+    env_cfg.disturbances.state_noise_std = flags.parse_or("state-noise", 0.0)?;
     let mut dagger = Dagger::new(&student, dcfg.clone(), env_cfg, seed)?;
     let mut renderer = Renderer::new(RendererConfig::default())?;
     let mut eval_cfg = EvalConfig::for_track(track.clone());
@@ -129,7 +156,7 @@ fn main() -> Result<()> {
     let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path)?);
     writeln!(
         csv,
-        "round,beta,samples,action_loss,latent_loss,fresh_action_loss,episodes,finished,rollout_steps_per_s,eval_successes,eval_lap_time_s,wall_s"
+        "round,beta,samples,action_loss,latent_loss,fresh_action_loss,episodes,finished,teacher_share,rollout_steps_per_s,eval_successes,eval_lap_time_s,wall_s"
     )?;
     println!(
         "track {}: teacher {teacher_path}, encoder {enc_path} (z = {}), {rounds} rounds × {} envs × {} steps, λ = {lambda}",
@@ -145,7 +172,7 @@ fn main() -> Result<()> {
         let report = evaluate_with_renderer(&mut student, &eval_cfg, Some(&mut renderer))?;
         writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{:.0},{},{},{:.1}",
+            "{},{},{},{},{},{},{},{},{:.4},{:.0},{},{},{:.1}",
             r,
             s.beta,
             s.samples,
@@ -154,6 +181,7 @@ fn main() -> Result<()> {
             s.fresh_action_loss,
             s.episodes,
             s.finished,
+            s.teacher_share,
             s.rollout_steps_per_s,
             report.successes,
             report.lap_time_mean_s.map_or(f64::NAN, |l| l),
@@ -167,12 +195,15 @@ fn main() -> Result<()> {
             .map(|f| format!("{}@g{} t={:.1}", f.reason, f.gate_index, f.time_s))
             .collect();
         let line = format!(
-            "round {r}: β {:.2} samples {} L_A {:.4} L_E {:.4} fresh L_A {:.4} | {:.0} steps/s | eval {}/10 lap {:?} | {:.0} s {}",
+            "round {r}: β {:.2} samples {} L_A {:.4} L_E {:.4} fresh L_A {:.4} | {}/{} finished, teacher {:.0} % | {:.0} steps/s | eval {}/10 lap {:?} | {:.0} s {}",
             s.beta,
             s.samples,
             s.action_loss,
             s.latent_loss,
             s.fresh_action_loss,
+            s.finished,
+            s.episodes,
+            100.0 * s.teacher_share,
             s.rollout_steps_per_s,
             report.successes,
             report.lap_time_mean_s.map(|l| (l * 100.0).round() / 100.0),

@@ -176,3 +176,70 @@ fn augmented_episodes_change_what_the_student_sees() {
         .expect_err("augment_prob 1.5 accepted");
     assert!(err.to_string().contains("augment_prob"), "{err}");
 }
+
+#[test]
+fn the_teacher_takes_over_where_the_student_strays() {
+    let teacher = MlpActorCritic::load(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/models/teacher-circle.safetensors"
+    ))
+    .expect("shipped teacher");
+    let encoder = Encoder::new(EncoderConfig::default(), 3).expect("encoder");
+    let d = encoder.config().embedding_dim();
+    let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
+    let mut env_cfg = EnvConfig::for_track(Track::circle());
+    env_cfg.init.along_track_prob = 0.5;
+    // β = 0 from the start: only takeovers put the teacher in control.
+    let cfg = |takeover: f64| DaggerConfig {
+        envs: 8,
+        steps_per_round: 60,
+        updates: 4,
+        batch: 64,
+        beta_start: 0.0,
+        takeover,
+        lr_final: Some(1e-4),
+        ..Default::default()
+    };
+    let mut run = |takeover: f64| {
+        let encoder = Encoder::new(EncoderConfig::default(), 3).expect("encoder");
+        let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
+        let mut dagger = Dagger::new(&student, cfg(takeover), env_cfg.clone(), 4).expect("dagger");
+        dagger
+            .round(&mut student, &teacher, &mut renderer)
+            .expect("round")
+    };
+    // The untrained student is far from the teacher everywhere: a tight
+    // threshold hands nearly every step to the teacher, and its envs do not
+    // crash within the 60 steps; without takeover the student crashes.
+    let off = run(0.0);
+    let on = run(0.05);
+    assert_eq!(off.teacher_share, 0.0);
+    assert_eq!(off.takeover_share, 0.0);
+    assert!(on.takeover_share > 0.9, "{on:?}");
+    assert_eq!(on.teacher_share, on.takeover_share);
+    assert!(
+        on.episodes - on.finished < off.episodes - off.finished,
+        "crashes with takeover {} vs without {}",
+        on.episodes - on.finished,
+        off.episodes - off.finished
+    );
+    // Bad settings are refused by name.
+    let student = VisionStudent::new(small_student(d), encoder).expect("student");
+    for bad in [
+        DaggerConfig {
+            takeover: f64::NAN,
+            ..Default::default()
+        },
+        DaggerConfig {
+            lr_final: Some(1.0),
+            ..Default::default()
+        },
+    ] {
+        let e = Dagger::new(&student, bad, env_cfg.clone(), 0).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("takeover") || msg.contains("lr_final"),
+            "{msg}"
+        );
+    }
+}

@@ -14,6 +14,14 @@
 //! frozen encoder; the dataset stores the per-step features `[z_t, s̄_t]`
 //! and a link to the previous step of the same episode, and windows are
 //! rebuilt from the links at training time.
+//!
+//! Optionally ([`DaggerConfig::takeover`]) the teacher also takes over any
+//! step where the student's action is further than a threshold from its
+//! own, as in SafeDAgger (Zhang & Cho 2017) with the teacher itself as the
+//! safety oracle: the student still flies wherever it imitates well, its
+//! mistakes are recorded and labelled, but they no longer end the
+//! episode in a crash, so the rollouts cover the whole lap instead of
+//! piling up crash-recovery states from its first hard segment.
 
 use candle_core::Tensor;
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
@@ -64,6 +72,14 @@ pub struct DaggerConfig {
     pub augment_prob: f64,
     /// The augmentations used for those episodes.
     pub augment: byol_encoder::AugmentConfig,
+    /// Teacher takeover threshold: on a step where the L2 distance between
+    /// the student's (clamped) action and the teacher's exceeds it, the
+    /// teacher's action is executed, whatever β (default: 0, off).
+    pub takeover: f64,
+    /// Learning rate at the end of each round's updates: the rate falls
+    /// from `lr` to `lr_final` along a cosine over the round and restarts
+    /// at `lr` in the next (default: `None`, constant `lr`).
+    pub lr_final: Option<f64>,
 }
 
 impl Default for DaggerConfig {
@@ -80,6 +96,8 @@ impl Default for DaggerConfig {
             max_samples: 400_000,
             augment_prob: 0.0,
             augment: byol_encoder::AugmentConfig::default(),
+            takeover: 0.0,
+            lr_final: None,
         }
     }
 }
@@ -107,6 +125,14 @@ pub struct RoundStats {
     /// Env steps per second of the rollouts (render + encode + TCN +
     /// teacher + physics).
     pub rollout_steps_per_s: f64,
+    /// Share of the round's steps on which the teacher's action was
+    /// executed (β mixing and takeovers).
+    #[serde(default)]
+    pub teacher_share: f64,
+    /// Share of the round's steps taken over because the student strayed
+    /// beyond [`DaggerConfig::takeover`] (0 with takeover off).
+    #[serde(default)]
+    pub takeover_share: f64,
 }
 
 /// The aggregated dataset.
@@ -151,6 +177,20 @@ impl Dagger {
             return Err(PolicyError::Config(
                 "DaggerConfig: envs, steps_per_round, batch and updates must be > 0".into(),
             ));
+        }
+        if !(cfg.takeover.is_finite() && cfg.takeover >= 0.0) {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: takeover must be finite and >= 0, got {}",
+                cfg.takeover
+            )));
+        }
+        if let Some(f) = cfg.lr_final
+            && !(f.is_finite() && f >= 0.0 && f <= cfg.lr)
+        {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: lr_final must be in [0, lr = {}], got {f}",
+                cfg.lr
+            )));
         }
         if !(0.0..=1.0).contains(&cfg.augment_prob) {
             return Err(PolicyError::Config(format!(
@@ -294,6 +334,7 @@ impl Dagger {
         let mut student_actions = vec![0f32; n * ACTION_DIM];
         let first_new = self.samples();
         let (mut episodes, mut finished) = (0usize, 0usize);
+        let (mut teacher_steps, mut takeovers) = (0usize, 0usize);
         let t0 = std::time::Instant::now();
         for _ in 0..self.cfg.steps_per_round {
             // Teacher labels (actions clamped as the env applies them).
@@ -321,9 +362,20 @@ impl Dagger {
                 self.data.latents.extend_from_slice(&tl[i * l..(i + 1) * l]);
                 self.data.prev.push(last[i]);
                 last[i] = base;
-                if self.rng.random::<f64>() < beta {
-                    actions[i * ACTION_DIM..(i + 1) * ACTION_DIM]
-                        .copy_from_slice(&ta[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+                let mixed = self.rng.random::<f64>() < beta;
+                let t = &ta[i * ACTION_DIM..(i + 1) * ACTION_DIM];
+                let strayed = self.cfg.takeover > 0.0 && {
+                    let d2: f32 = student_actions[i * ACTION_DIM..(i + 1) * ACTION_DIM]
+                        .iter()
+                        .zip(t)
+                        .map(|(s, t)| (s.clamp(-1.0, 1.0) - t).powi(2))
+                        .sum();
+                    d2.sqrt() as f64 > self.cfg.takeover
+                };
+                if mixed || strayed {
+                    actions[i * ACTION_DIM..(i + 1) * ACTION_DIM].copy_from_slice(t);
+                    teacher_steps += 1;
+                    takeovers += usize::from(strayed && !mixed);
                 }
             }
             self.env.step(&actions, &mut buf).map_err(rerr)?;
@@ -357,6 +409,12 @@ impl Dagger {
         let tail = self.cfg.updates - self.cfg.updates / 4;
         let (mut sa, mut se, mut k) = (0.0f64, 0.0f64, 0usize);
         for u in 0..self.cfg.updates {
+            if let Some(lr_final) = self.cfg.lr_final {
+                let frac = u as f64 / self.cfg.updates.max(2).saturating_sub(1) as f64;
+                let cos = 0.5 * (1.0 + (std::f64::consts::PI * frac.min(1.0)).cos());
+                self.opt
+                    .set_learning_rate(lr_final + (self.cfg.lr - lr_final) * cos);
+            }
             if pos + self.cfg.batch > idx.len() {
                 idx.shuffle(&mut self.rng);
                 pos = 0;
@@ -398,6 +456,8 @@ impl Dagger {
             episodes,
             finished,
             rollout_steps_per_s: rollout_sps,
+            teacher_share: teacher_steps as f64 / (n * self.cfg.steps_per_round) as f64,
+            takeover_share: takeovers as f64 / (n * self.cfg.steps_per_round) as f64,
         };
         self.round += 1;
         Ok(stats)
