@@ -1,6 +1,6 @@
 //! Regenerate the paper's tables for our system.
 //!
-//! `cargo run --release --example reproduce [-- --quick] [--tracks circle,figure8,splits]`
+//! `cargo run --release --example reproduce [-- --quick] [--tracks circle,figure8,splits] [--student models/student-circle-x.safetensors]`
 //!
 //! With the shipped weights (`models/teacher-<track>`, `models/student-<track>`
 //! and the encoder its manifest names) it runs the evaluation protocol (10
@@ -21,6 +21,11 @@
 //! cells; nothing of ours is filled in by hand. The embedding-alignment figure comes from
 //! `encoder_report`. The full run renders every step of every episode of
 //! the student (about 10 × 20 evaluations per track).
+//!
+//! `--student PATH` (with a single `--tracks` entry) evaluates that
+//! checkpoint in place of the shipped student and writes
+//! `results/tables-<checkpoint name>.md|json` and its drift PNG instead,
+//! leaving the shipped tables alone.
 
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
@@ -35,7 +40,7 @@ use race_env::{EvalConfig, EvalReport, Policy, Track, evaluate_with_renderer};
 use serde::Serialize;
 use vision_racing::cli::Flags;
 use vision_racing::manifest::{command_line, git_revision, write_json};
-use vision_racing::models::shipped_student;
+use vision_racing::models::{shipped_student, student_from};
 use vision_racing::plot::{Panel, Series, line_panels};
 
 #[derive(Serialize, Default)]
@@ -95,7 +100,7 @@ fn lap(r: &EvalReport) -> String {
 }
 
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["quick", "tracks", "seed"])?;
+    let flags = Flags::parse(&["quick", "tracks", "seed", "student"])?;
     let quick = flags.has("quick");
     let seed: u64 = flags.parse_or("seed", 0)?;
     let episodes = if quick { 3 } else { 10 };
@@ -105,6 +110,25 @@ fn main() -> Result<()> {
         .split(',')
         .map(String::from)
         .collect();
+    let custom = flags.get("student").map(String::from);
+    if custom.is_some() && tracks.len() != 1 {
+        anyhow::bail!("--student needs exactly one track in --tracks, got {tracks:?}");
+    }
+    let stem = custom.as_deref().map(|p| {
+        std::path::Path::new(p)
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("student")
+            .to_string()
+    });
+    let out_base = match &stem {
+        Some(s) => format!("results/tables-{s}"),
+        None => "results/tables".to_string(),
+    };
+    let drift_png = match &stem {
+        Some(s) => format!("results/drift-{s}.png"),
+        None => "results/drift.png".to_string(),
+    };
     let disturbances: Vec<(&str, RenderSettings, DistractorConfig)> = vec![
         (
             "brightness 0.5",
@@ -199,7 +223,10 @@ fn main() -> Result<()> {
         let mut res = TrackResults::default();
         let tpath = format!("models/teacher-{name}.safetensors");
         let mut teacher = MlpActorCritic::load(&tpath).ok();
-        let mut student = shipped_student(&track)?.map(|(s, _)| s);
+        let mut student = match &custom {
+            Some(p) => Some(student_from(p)?.0),
+            None => shipped_student(&track)?.map(|(s, _)| s),
+        };
         if let Some(t) = teacher.as_mut() {
             res.teacher = Some(evaluate_with_renderer(t, &base, None)?);
             for &d in &drift {
@@ -335,12 +362,12 @@ fn main() -> Result<()> {
     }
     writeln!(
         md,
-        "\nDrift figure: `results/drift.png`; embedding alignment: `cargo run --release --example encoder_report`."
+        "\nDrift figure: `{drift_png}`; embedding alignment: `cargo run --release --example encoder_report`."
     )?;
     println!("{md}");
     std::fs::create_dir_all("results")?;
-    std::fs::write("results/tables.md", &md)?;
-    write_json("results/tables.json", &all)?;
+    std::fs::write(format!("{out_base}.md"), &md)?;
+    write_json(format!("{out_base}.json"), &all)?;
     let panels: Vec<Panel> = all
         .iter()
         .map(|(name, r)| Panel {
@@ -365,14 +392,9 @@ fn main() -> Result<()> {
             ],
         })
         .collect();
-    line_panels(
-        "results/drift.png",
-        &panels,
-        800,
-        300 * panels.len().max(1) as u32,
-    )?;
+    line_panels(&drift_png, &panels, 800, 300 * panels.len().max(1) as u32)?;
     println!(
-        "wrote results/tables.md, results/tables.json, results/drift.png ({:.0} s)",
+        "wrote {out_base}.md, {out_base}.json, {drift_png} ({:.0} s)",
         t0.elapsed().as_secs_f64()
     );
     Ok(())

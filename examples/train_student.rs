@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 800] [--lambda 0.1] [--augment 0.5] [--takeover 0] [--lr-final <lr>] [--state-noise 0] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 800] [--lambda 0.1] [--augment 0.5] [--takeover 0] [--lr-final <lr>] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -14,7 +14,8 @@
 //! `models/student-<track>.safetensors` (`-lambda0` / `-noaug` /
 //! `-<encoder name>` suffixes for the ablations) with a manifest (command, seed, git
 //! revision, teacher, encoder, rounds, wall time, evaluation report).
-//! Per-round metrics go to `results/train_student-<track>.csv`.
+//! Per-round metrics go to `results/train_student-<out name>.csv`
+//! (`results/train_student-circle.csv` for `models/student-circle.safetensors`).
 //!
 //! `--takeover D` lets the teacher fly any rollout step where the
 //! student's action is more than D (L2, normalised units) from its own
@@ -23,7 +24,10 @@
 //! within every round (see `policy_tcn::DaggerConfig`). `--state-noise S`
 //! adds Gaussian noise of std S to the student's sensed state in the
 //! rollouts (the teacher's labels stay clean), so the student learns to
-//! act on noisy estimates (Table III).
+//! act on noisy estimates (Table III). `--init S` continues from the
+//! student checkpoint S (weights and input statistics) instead of a fresh
+//! network, with a new aggregate; `--beta-start 0` then lets it fly alone
+//! from the first round.
 
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
@@ -51,6 +55,8 @@ struct Manifest {
     track: String,
     teacher: String,
     encoder: String,
+    /// Student checkpoint the run started from (`--init`), if any.
+    init: Option<String>,
     rounds_done: usize,
     best_round: usize,
     wall_time_s: f64,
@@ -76,6 +82,8 @@ fn main() -> Result<()> {
         "takeover",
         "lr-final",
         "state-noise",
+        "init",
+        "beta-start",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let rounds: usize = flags.parse_or("rounds", 10)?;
@@ -128,12 +136,21 @@ fn main() -> Result<()> {
         latent_dim: teacher.latent_dim(),
         ..Default::default()
     };
-    let mut student = VisionStudent::new(TcnStudent::new(tcn_cfg.clone(), seed)?, encoder)?;
+    let (tcn, tcn_cfg) = match flags.get("init") {
+        Some(p) => {
+            let t = TcnStudent::load(p).with_context(|| format!("loading --init {p}"))?;
+            let c = t.config().clone();
+            (t, c)
+        }
+        None => (TcnStudent::new(tcn_cfg.clone(), seed)?, tcn_cfg),
+    };
+    let mut student = VisionStudent::new(tcn, encoder)?;
     let dcfg = DaggerConfig {
         envs: flags.parse_or("envs", 32)?,
         steps_per_round: flags.parse_or("steps", 300)?,
         updates: flags.parse_or("updates", 800)?,
         augment_prob: augment,
+        beta_start: flags.parse_or("beta-start", 1.0)?,
         takeover: flags.parse_or("takeover", 0.0)?,
         lr_final: flags
             .get("lr-final")
@@ -152,7 +169,14 @@ fn main() -> Result<()> {
     let mut eval_cfg = EvalConfig::for_track(track.clone());
     eval_cfg.seed = seed + 1000;
     std::fs::create_dir_all("results")?;
-    let csv_path = format!("results/train_student-{}{suffix}.csv", track.name);
+    // Named after the output, so runs with different `--out` do not share it.
+    let out_stem = std::path::Path::new(&out)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("student")
+        .trim_start_matches("student-")
+        .to_string();
+    let csv_path = format!("results/train_student-{out_stem}.csv");
     let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path)?);
     writeln!(
         csv,
@@ -229,6 +253,7 @@ fn main() -> Result<()> {
                     track: track.name.clone(),
                     teacher: teacher_path.clone(),
                     encoder: enc_path.clone(),
+                    init: flags.get("init").map(String::from),
                     rounds_done: r + 1,
                     best_round,
                     wall_time_s: t0.elapsed().as_secs_f64(),

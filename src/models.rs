@@ -14,14 +14,21 @@ pub fn shipped_student(track: &Track) -> Result<Option<(VisionStudent, String)>>
     if !std::path::Path::new(&path).exists() {
         return Ok(None);
     }
+    student_from(&path).map(Some)
+}
+
+/// The vision student checkpoint at `path` with the encoder its manifest
+/// (`<path stem>-manifest.json`) names (`models/encoder.safetensors` when
+/// the manifest says nothing), and a description of what was loaded.
+pub fn student_from(path: &str) -> Result<(VisionStudent, String)> {
     let manifest = path.replace(".safetensors", "-manifest.json");
     let enc_path = std::fs::read_to_string(&manifest)
         .ok()
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
         .and_then(|v| v["encoder"].as_str().map(String::from))
         .unwrap_or_else(|| "models/encoder.safetensors".into());
-    let tcn = TcnStudent::load(&path).with_context(|| format!("loading {path}"))?;
+    let tcn = TcnStudent::load(path).with_context(|| format!("loading {path}"))?;
     let encoder = Encoder::load(&enc_path).with_context(|| format!("loading {enc_path}"))?;
     let what = format!("vision student from {path} (encoder {enc_path})");
-    Ok(Some((VisionStudent::new(tcn, encoder)?, what)))
+    Ok((VisionStudent::new(tcn, encoder)?, what))
 }

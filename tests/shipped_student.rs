@@ -2,27 +2,31 @@
 //! (trained by the `train_student` example) load with the encoder their
 //! manifests name and race their tracks from the camera and partial state
 //! under the evaluation protocol (start jitter ±0.1 m, lavapipe rendering
-//! every control step), every episode successful, with a lap time close to
-//! their teacher's.
+//! every control step) with a lap time close to their teacher's: circle in
+//! every episode; figure8's student, which does not meet the 10/10 target
+//! yet (3/10 in `race -- --track figure8`), in at least 2 of 10, so a
+//! regression to never finishing is caught.
 
 use gate_render::{Renderer, RendererConfig};
 use policy_tcn::MlpActorCritic;
 use race_env::{EvalConfig, Track, evaluate, evaluate_with_renderer};
 
-fn check(track: Track) {
+fn check(track: Track, episodes: usize, min_successes: usize) {
     let root = env!("CARGO_MANIFEST_DIR");
     std::env::set_current_dir(root).expect("cd to the workspace root");
     let (mut student, what) = vision_racing::models::shipped_student(&track)
         .expect("shipped student loads")
         .unwrap_or_else(|| panic!("no student shipped for {}", track.name));
     let mut cfg = EvalConfig::for_track(track.clone());
-    cfg.episodes = 5;
+    cfg.episodes = episodes;
     let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
     let report = evaluate_with_renderer(&mut student, &cfg, Some(&mut renderer)).expect("student");
-    assert_eq!(
-        report.successes, 5,
-        "{}: {what}: {:?}",
-        track.name, report.failures
+    assert!(
+        report.successes >= min_successes,
+        "{}: {what}: {}/{episodes} successes, want >= {min_successes}: {:?}",
+        track.name,
+        report.successes,
+        report.failures
     );
     let mut teacher = MlpActorCritic::load(format!("models/teacher-{}.safetensors", track.name))
         .expect("shipped teacher");
@@ -40,5 +44,10 @@ fn check(track: Track) {
 
 #[test]
 fn shipped_circle_student_races_from_images() {
-    check(Track::circle());
+    check(Track::circle(), 5, 5);
+}
+
+#[test]
+fn shipped_figure8_student_finishes_some_laps_from_images() {
+    check(Track::figure8(), 10, 2);
 }
