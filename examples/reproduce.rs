@@ -121,14 +121,11 @@ fn main() -> Result<()> {
             .unwrap_or("student")
             .to_string()
     });
-    let out_base = match &stem {
-        Some(s) => format!("results/tables-{s}"),
-        None => "results/tables".to_string(),
-    };
-    let drift_png = match &stem {
-        Some(s) => format!("results/drift-{s}.png"),
-        None => "results/drift.png".to_string(),
-    };
+    let suffix = stem.map_or(String::new(), |s| format!("-{s}"));
+    let (out_base, drift_png) = (
+        format!("results/tables{suffix}"),
+        format!("results/drift{suffix}.png"),
+    );
     let disturbances: Vec<(&str, RenderSettings, DistractorConfig)> = vec![
         (
             "brightness 0.5",

@@ -27,13 +27,18 @@ fn small_student(embedding_dim: usize) -> TcnStudent {
     .expect("student")
 }
 
-#[test]
-fn dagger_rounds_reduce_the_action_error() {
-    let teacher = MlpActorCritic::load(concat!(
+/// The shipped circle teacher, the labeller of every test here.
+fn circle_teacher() -> MlpActorCritic {
+    MlpActorCritic::load(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/models/teacher-circle.safetensors"
     ))
-    .expect("shipped teacher");
+    .expect("shipped teacher")
+}
+
+#[test]
+fn dagger_rounds_reduce_the_action_error() {
+    let teacher = circle_teacher();
     let encoder = Encoder::new(EncoderConfig::default(), 3).expect("encoder");
     let d = encoder.config().embedding_dim();
     let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
@@ -73,11 +78,7 @@ fn dagger_rounds_reduce_the_action_error() {
 
 #[test]
 fn student_and_teacher_agree_on_a_recorded_batch() {
-    let teacher = MlpActorCritic::load(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/models/teacher-circle.safetensors"
-    ))
-    .expect("shipped teacher");
+    let teacher = circle_teacher();
     let encoder = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
     let d = encoder.config().embedding_dim();
     let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
@@ -134,11 +135,7 @@ fn mismatched_embedding_size_names_both_sides() {
 
 #[test]
 fn augmented_episodes_change_what_the_student_sees() {
-    let teacher = MlpActorCritic::load(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/models/teacher-circle.safetensors"
-    ))
-    .expect("shipped teacher");
+    let teacher = circle_teacher();
     let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
     let mut fresh = Vec::new();
     for prob in [0.0, 1.0] {
@@ -179,11 +176,7 @@ fn augmented_episodes_change_what_the_student_sees() {
 
 #[test]
 fn the_teacher_takes_over_where_the_student_strays() {
-    let teacher = MlpActorCritic::load(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/models/teacher-circle.safetensors"
-    ))
-    .expect("shipped teacher");
+    let teacher = circle_teacher();
     let encoder = Encoder::new(EncoderConfig::default(), 3).expect("encoder");
     let d = encoder.config().embedding_dim();
     let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
