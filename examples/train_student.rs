@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 800] [--lambda 0.1] [--augment 0.5] [--takeover 0] [--lr-final <lr>] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 800] [--lambda 0.1] [--augment 0.5] [--takeover 0] [--lr-final <lr>] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -27,7 +27,9 @@
 //! act on noisy estimates (Table III). `--init S` continues from the
 //! student checkpoint S (weights and input statistics) instead of a fresh
 //! network, with a new aggregate; `--beta-start 0` then lets it fly alone
-//! from the first round.
+//! from the first round. `--channels` and `--history` size the TCN
+//! (`policy_tcn::TcnConfig`; ignored with `--init`, which keeps the
+//! checkpoint's).
 
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
@@ -84,6 +86,8 @@ fn main() -> Result<()> {
         "state-noise",
         "init",
         "beta-start",
+        "channels",
+        "history",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let rounds: usize = flags.parse_or("rounds", 10)?;
@@ -134,6 +138,8 @@ fn main() -> Result<()> {
     let tcn_cfg = TcnConfig {
         embedding_dim: encoder.config().embedding_dim(),
         latent_dim: teacher.latent_dim(),
+        channels: flags.parse_or("channels", TcnConfig::default().channels)?,
+        history: flags.parse_or("history", TcnConfig::default().history)?,
         ..Default::default()
     };
     let (tcn, tcn_cfg) = match flags.get("init") {

@@ -127,7 +127,16 @@ impl TcnConfig {
     }
 }
 
-/// A causal dilated 1-D convolution over `[B, C, T]`.
+/// A causal dilated 1-D convolution over time-major `[T, B, C]` inputs.
+///
+/// The weight keeps candle's `conv1d` layout `[C_out, C_in, k]` (so
+/// checkpoints are unchanged) and the same cross-correlation semantics,
+/// `y[t] = b + Σ_j W[:, :, j] · x[t − (k − 1 − j)·d]` with zeros before the
+/// first step, but is computed as `k` matrix products of time-shifted
+/// views: with time as the outer dimension every view is a contiguous
+/// slice, so no im2col copy is needed. One training step of the default
+/// student (batch 256) fell from 218 ms with candle's CPU `conv1d` to
+/// the figure in the crate README (`cargo bench -p policy-tcn --bench tcn`).
 #[derive(Clone, Debug)]
 struct CausalConv {
     weight: Tensor,
@@ -148,15 +157,23 @@ impl CausalConv {
         })
     }
 
+    /// `[T, B, C_in]` (contiguous) → `[T, B, C_out]`.
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let (t, b, c_in) = x.dims3()?;
+        let c_out = self.weight.dim(0)?;
         let pad = (self.k - 1) * self.dilation;
-        let x = if pad > 0 {
-            x.pad_with_zeros(2, pad, 0)?
+        let xp = if pad > 0 {
+            x.pad_with_zeros(0, pad, 0)?
         } else {
             x.clone()
         };
-        let y = x.conv1d(&self.weight, 0, 1, self.dilation, 1)?;
-        Ok(y.broadcast_add(&self.bias.reshape((1, (), 1))?)?)
+        let mut y = self.bias.reshape((1, c_out))?;
+        for j in 0..self.k {
+            let view = xp.narrow(0, j * self.dilation, t)?.reshape((t * b, c_in))?;
+            let wj = self.weight.narrow(2, j, 1)?.squeeze(2)?.t()?;
+            y = view.matmul(&wj)?.broadcast_add(&y)?;
+        }
+        Ok(y.reshape((t, b, c_out))?)
     }
 }
 
@@ -299,7 +316,8 @@ impl TcnStudent {
                 got: format!("{c}"),
             });
         }
-        let mut y = x.transpose(1, 2)?.contiguous()?;
+        // Time-major inside: every causal shift is a contiguous slice.
+        let mut y = x.transpose(0, 1)?.contiguous()?;
         for b in &self.blocks {
             let r = match &b.proj {
                 Some(p) => p.forward(&y)?,
@@ -309,14 +327,14 @@ impl TcnStudent {
             let z = b.conv2.forward(&z)?.relu()?;
             y = (z + r)?.relu()?;
         }
-        let last = y.narrow(2, h - 1, 1)?.squeeze(2)?;
+        let last = y.narrow(0, h - 1, 1)?.squeeze(0)?;
         let latent = self.to_latent.forward(&last)?;
         let mut a = latent.clone();
         for l in &self.head {
             a = l.forward(&a)?.relu()?;
         }
         let action = self.head_out.forward(&a)?;
-        Ok((StudentOutput { latent, action }, y))
+        Ok((StudentOutput { latent, action }, y.permute((1, 2, 0))?))
     }
 
     /// Runs the network on normalised windows `[B, H, C]`.
@@ -434,5 +452,107 @@ impl StepHistory {
             self.window_into(i, &mut out[i * w..(i + 1) * w]);
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shifted-views convolution equals candle's `conv1d` on the same
+    /// weights with the causal (left) padding, for several dilations.
+    #[test]
+    fn causal_conv_matches_candle_conv1d() {
+        let dev = Device::Cpu;
+        let (b, t, c_in, c_out, k) = (3, 11, 5, 4, 3);
+        for d in [1usize, 2, 4] {
+            let varmap = VarMap::new();
+            let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+            let conv = CausalConv::new(c_in, c_out, k, d, vb).expect("conv");
+            byol_encoder::encoder::seeded_init(&varmap, 7).expect("init");
+            let xs: Vec<f32> = (0..b * t * c_in)
+                .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+                .collect();
+            let x = Tensor::from_vec(xs, (b, t, c_in), &dev).expect("x");
+            let ours = x
+                .transpose(0, 1)
+                .and_then(|x| x.contiguous())
+                .map(|x| conv.forward(&x).expect("ours"))
+                .and_then(|y| y.transpose(0, 1))
+                .expect("ours");
+            let reference = x
+                .transpose(1, 2)
+                .and_then(|x| x.pad_with_zeros(2, (k - 1) * d, 0))
+                .and_then(|x| x.conv1d(&conv.weight, 0, 1, d, 1))
+                .and_then(|y| y.broadcast_add(&conv.bias.reshape((1, c_out, 1))?))
+                .and_then(|y| y.transpose(1, 2))
+                .expect("reference");
+            let diff = (ours - reference)
+                .and_then(|e| e.abs())
+                .and_then(|e| e.max_all())
+                .and_then(|e| e.to_scalar::<f32>())
+                .expect("diff");
+            assert!(diff < 1e-5, "dilation {d}: max difference {diff}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod grad_tests {
+    use super::*;
+
+    /// Autograd through the shifted-views convolution matches central
+    /// finite differences for every weight. (Candle 0.11.1's own `conv1d`
+    /// backward did not: on this same case its weight gradient was off by
+    /// up to 6.5 at dilation 1 and 11.6 at dilation 2 against entries of
+    /// size ≈ 15, which is why the TCN no longer uses it.)
+    #[test]
+    fn causal_conv_weight_gradient_matches_finite_differences() {
+        let dev = Device::Cpu;
+        let (b, t, c_in, c_out, k) = (2, 9, 3, 2, 3);
+        for d in [1usize, 2, 4] {
+            let varmap = VarMap::new();
+            let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+            let conv = CausalConv::new(c_in, c_out, k, d, vb).expect("conv");
+            byol_encoder::encoder::seeded_init(&varmap, 7).expect("init");
+            let xs: Vec<f32> = (0..t * b * c_in)
+                .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+                .collect();
+            let x = Tensor::from_vec(xs, (t, b, c_in), &dev).expect("x");
+            let objective = |c: &CausalConv| -> Tensor {
+                c.forward(&x)
+                    .and_then(|y| Ok(y.sqr()?.sum_all()?))
+                    .expect("forward")
+            };
+            let grads = objective(&conv).backward().expect("backward");
+            let g: Vec<f32> = grads
+                .get(&conv.weight)
+                .expect("weight gradient")
+                .flatten_all()
+                .and_then(|g| g.to_vec1())
+                .expect("to vec");
+            let w0: Vec<f32> = conv
+                .weight
+                .flatten_all()
+                .and_then(|w| w.to_vec1())
+                .expect("weights");
+            for i in 0..w0.len() {
+                let at = |delta: f32| {
+                    let mut w = w0.clone();
+                    w[i] += delta;
+                    let shifted = CausalConv {
+                        weight: Tensor::from_vec(w, (c_out, c_in, k), &dev).expect("w"),
+                        ..conv.clone()
+                    };
+                    objective(&shifted).to_scalar::<f32>().expect("scalar") as f64
+                };
+                let fd = (at(1e-2) - at(-1e-2)) / 2e-2;
+                assert!(
+                    (fd - g[i] as f64).abs() < 1e-2 * (1.0 + fd.abs()),
+                    "dilation {d}, weight {i}: autograd {} vs finite difference {fd}",
+                    g[i]
+                );
+            }
+        }
     }
 }
