@@ -2,10 +2,9 @@
 //! (trained by the `train_student` example) load with the encoder their
 //! manifests name and race their tracks from the camera and partial state
 //! under the evaluation protocol (start jitter ±0.1 m, lavapipe rendering
-//! every control step) with a lap time close to their teacher's: circle in
-//! every episode; figure8's student, which does not meet the 10/10 target
-//! yet (3/10 in `race -- --track figure8`), in at least 2 of 10, so a
-//! regression to never finishing is caught.
+//! every control step) with a lap time within 3 % of their teacher's (the
+//! issue's target): circle in every one of 5 episodes, figure8 and Split-S
+//! in at least 9 of 10 (`race -- --track <t>` measured 10/10 on each).
 
 use gate_render::{Renderer, RendererConfig};
 use policy_tcn::MlpActorCritic;
@@ -36,7 +35,7 @@ fn check(track: Track, episodes: usize, min_successes: usize) {
         t.lap_time_mean_s.expect("teacher lap"),
     );
     assert!(
-        s < 1.05 * t,
+        s < 1.03 * t,
         "{}: student lap {s:.2} s vs teacher {t:.2} s",
         track.name
     );
@@ -48,6 +47,11 @@ fn shipped_circle_student_races_from_images() {
 }
 
 #[test]
-fn shipped_figure8_student_finishes_some_laps_from_images() {
-    check(Track::figure8(), 10, 2);
+fn shipped_figure8_student_races_from_images() {
+    check(Track::figure8(), 10, 9);
+}
+
+#[test]
+fn shipped_splits_student_races_from_images() {
+    check(Track::splits(), 10, 9);
 }
