@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 800] [--lambda 0.1] [--augment 0.5] [--takeover 0] [--lr-final <lr>] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -19,9 +19,13 @@
 //!
 //! `--takeover D` lets the teacher fly any rollout step where the
 //! student's action is more than D (L2, normalised units) from its own
-//! (SafeDAgger-style; the step is still recorded and labelled), and
-//! `--lr-final F` anneals the learning rate from 1e-3 to F along a cosine
-//! within every round (see `policy_tcn::DaggerConfig`). `--state-noise S`
+//! (SafeDAgger-style; the step is still recorded and labelled; `0` turns
+//! it off), and `--lr-final F` anneals the learning rate from 1e-3 to F
+//! along a cosine within every round (see `policy_tcn::DaggerConfig`).
+//! The defaults (1600 updates per round, takeover 0.25, final LR 1e-4) are
+//! the settings of the shipped students; Split-S also takes `--steps 450`
+//! (its lap is 8.8 s, longer than a 300-step rollout). A round took
+//! 3.7–4.8 min here with another training sharing the two cores. `--state-noise S`
 //! adds Gaussian noise of std S to the student's sensed state in the
 //! rollouts (the teacher's labels stay clean), so the student learns to
 //! act on noisy estimates (Table III). `--init S` continues from the
@@ -154,14 +158,12 @@ fn main() -> Result<()> {
     let dcfg = DaggerConfig {
         envs: flags.parse_or("envs", 32)?,
         steps_per_round: flags.parse_or("steps", 300)?,
-        updates: flags.parse_or("updates", 800)?,
+        updates: flags.parse_or("updates", 1600)?,
         augment_prob: augment,
         beta_start: flags.parse_or("beta-start", 1.0)?,
-        takeover: flags.parse_or("takeover", 0.0)?,
-        lr_final: flags
-            .get("lr-final")
-            .map(|_| flags.parse_or("lr-final", 0.0))
-            .transpose()?,
+        takeover: flags.parse_or("takeover", 0.25)?,
+        // `--lr-final 1e-3` (= lr) turns the annealing off.
+        lr_final: Some(flags.parse_or("lr-final", 1e-4)?),
         lambda,
         ..Default::default()
     };
