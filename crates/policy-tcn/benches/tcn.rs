@@ -1,7 +1,8 @@
 //! Student network throughput: inference on a batch of windows (the
 //! per-control-step cost in the loop) and one training step of the
 //! imitation loss (forward, backward, AdamW) on a minibatch of 256, the
-//! cost that dominates a DAgger round (800 of them by default).
+//! cost that dominates a DAgger round (800 of them with the library's
+//! default, 1600 in `train_student`).
 //!
 //! `cargo bench -p policy-tcn --bench tcn`
 

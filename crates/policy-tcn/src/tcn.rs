@@ -495,15 +495,10 @@ mod tests {
             assert!(diff < 1e-5, "dilation {d}: max difference {diff}");
         }
     }
-}
-
-#[cfg(test)]
-mod grad_tests {
-    use super::*;
 
     /// Autograd through the shifted-views convolution matches central
     /// finite differences for every weight. (Candle 0.11.1's own `conv1d`
-    /// backward did not: on this same case its weight gradient was off by
+    /// backward did not: on a case of this size its weight gradient was off by
     /// up to 6.5 at dilation 1 and 11.6 at dilation 2 against entries of
     /// size ≈ 15, which is why the TCN no longer uses it.)
     #[test]
