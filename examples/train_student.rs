@@ -24,8 +24,10 @@
 //! along a cosine within every round (see `policy_tcn::DaggerConfig`).
 //! The defaults (1600 updates per round, takeover 0.25, final LR 1e-4) are
 //! the settings of the shipped students; Split-S also takes `--steps 450`
-//! (its lap is 8.8 s, longer than a 300-step rollout). A round took
-//! 3.7–4.8 min here with another training sharing the two cores. `--state-noise S`
+//! (its lap is 8.8 s, longer than a 300-step rollout). With these
+//! defaults a round took 4–5 min here while other jobs shared the two
+//! cores; with `--updates 800 --takeover 0` and one other training,
+//! 98–142 s. `--state-noise S`
 //! adds Gaussian noise of std S to the student's sensed state in the
 //! rollouts (the teacher's labels stay clean), so the student learns to
 //! act on noisy estimates (Table III). `--init S` continues from the

@@ -9,6 +9,11 @@
 // criterion_group! generates an undocumented public function.
 #![allow(missing_docs)]
 
+// As in the examples: candle allocates fresh buffers for every op, and with
+// the system allocator their page faults dominate small-batch timings.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use candle_core::Tensor;
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};

@@ -135,8 +135,9 @@ impl TcnConfig {
 /// first step, but is computed as `k` matrix products of time-shifted
 /// views: with time as the outer dimension every view is a contiguous
 /// slice, so no im2col copy is needed. One training step of the default
-/// student (batch 256) fell from 218 ms with candle's CPU `conv1d` to
-/// the figure in the crate README (`cargo bench -p policy-tcn --bench tcn`).
+/// student (batch 256, system allocator) fell from 218 ms with candle's
+/// CPU `conv1d` to 139 ms (`cargo bench -p policy-tcn --bench tcn`), and
+/// candle 0.11.1's `conv1d` weight gradients were wrong (see the tests).
 #[derive(Clone, Debug)]
 struct CausalConv {
     weight: Tensor,
