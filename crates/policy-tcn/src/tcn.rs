@@ -460,21 +460,32 @@ impl StepHistory {
 mod tests {
     use super::*;
 
+    /// A convolution with weights drawn from a fixed seed.
+    fn seeded_conv(c_in: usize, c_out: usize, k: usize, d: usize) -> CausalConv {
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+        let conv = CausalConv::new(c_in, c_out, k, d, vb).expect("conv");
+        byol_encoder::encoder::seeded_init(&varmap, 7).expect("init");
+        conv
+    }
+
+    /// A deterministic input in [−1, 1) of the given shape.
+    fn ramp(shape: (usize, usize, usize)) -> Tensor {
+        let n = shape.0 * shape.1 * shape.2;
+        let xs: Vec<f32> = (0..n)
+            .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+            .collect();
+        Tensor::from_vec(xs, shape, &Device::Cpu).expect("input")
+    }
+
     /// The shifted-views convolution equals candle's `conv1d` on the same
     /// weights with the causal (left) padding, for several dilations.
     #[test]
     fn causal_conv_matches_candle_conv1d() {
-        let dev = Device::Cpu;
         let (b, t, c_in, c_out, k) = (3, 11, 5, 4, 3);
         for d in [1usize, 2, 4] {
-            let varmap = VarMap::new();
-            let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
-            let conv = CausalConv::new(c_in, c_out, k, d, vb).expect("conv");
-            byol_encoder::encoder::seeded_init(&varmap, 7).expect("init");
-            let xs: Vec<f32> = (0..b * t * c_in)
-                .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
-                .collect();
-            let x = Tensor::from_vec(xs, (b, t, c_in), &dev).expect("x");
+            let conv = seeded_conv(c_in, c_out, k, d);
+            let x = ramp((b, t, c_in));
             let ours = x
                 .transpose(0, 1)
                 .and_then(|x| x.contiguous())
@@ -507,14 +518,8 @@ mod tests {
         let dev = Device::Cpu;
         let (b, t, c_in, c_out, k) = (2, 9, 3, 2, 3);
         for d in [1usize, 2, 4] {
-            let varmap = VarMap::new();
-            let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
-            let conv = CausalConv::new(c_in, c_out, k, d, vb).expect("conv");
-            byol_encoder::encoder::seeded_init(&varmap, 7).expect("init");
-            let xs: Vec<f32> = (0..t * b * c_in)
-                .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
-                .collect();
-            let x = Tensor::from_vec(xs, (t, b, c_in), &dev).expect("x");
+            let conv = seeded_conv(c_in, c_out, k, d);
+            let x = ramp((t, b, c_in));
             let objective = |c: &CausalConv| -> Tensor {
                 c.forward(&x)
                     .and_then(|y| Ok(y.sqr()?.sum_all()?))
