@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--scene-prob 0.5] [--noise-prob 0.5] [--noise-max 0.25] [--select robust] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -36,6 +36,19 @@
 //! from the first round. `--channels` and `--history` size the TCN
 //! (`policy_tcn::TcnConfig`; ignored with `--init`, which keeps the
 //! checkpoint's).
+//!
+//! Domain randomisation (`policy_tcn::SceneRandomization`): every 100
+//! rollout steps the scene is redrawn, disturbed with probability
+//! `--scene-prob` (then each of up to 60 blue boxes, up to 60 random
+//! objects, a brightness in [0.4, 1.2] and a hue shift in ±0.5 is present
+//! with probability 1/2); a share `--noise-prob` of the episodes feed the
+//! student a state with Gaussian noise of a per-episode std uniform in
+//! `[0, --noise-max]`. `--scene-prob 0 --noise-prob 0` turns both off.
+//! `--select robust` (the default) keeps, among the rounds with the most
+//! clean successes, the one that succeeds most often in three probes run
+//! after every round (60 blue boxes, 60 random objects, both placed with
+//! seed 7, which the tables do not use; state noise 0.2); `--select clean`
+//! keeps the fastest clean lap instead.
 
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
@@ -48,7 +61,8 @@ use byol_encoder::Encoder;
 use gate_render::{Renderer, RendererConfig};
 use indicatif::ProgressBar;
 use policy_tcn::{
-    Dagger, DaggerConfig, MlpActorCritic, RoundStats, TcnConfig, TcnStudent, VisionStudent,
+    Dagger, DaggerConfig, MlpActorCritic, RoundStats, SceneRandomization, TcnConfig, TcnStudent,
+    VisionStudent,
 };
 use race_env::{EnvConfig, EvalConfig, EvalReport, Track, evaluate_with_renderer};
 use serde::Serialize;
@@ -72,6 +86,25 @@ struct Manifest {
     student: TcnConfig,
     rounds: Vec<RoundStats>,
     evaluation: EvalReport,
+    /// How the kept round was chosen (`--select`).
+    select: String,
+    /// The kept round's robustness probes (empty with `--select clean`).
+    probes: Vec<EvalReport>,
+}
+
+/// The robustness probes run after every round with `--select robust`:
+/// 60 blue boxes, 60 random objects (placement seed 7, not the one the
+/// tables use), and state noise of std 0.2, 10 episodes each.
+fn probe_configs(base: &EvalConfig) -> Vec<EvalConfig> {
+    let mut boxes = base.clone();
+    boxes.distractors.blue_boxes = 60;
+    boxes.distractors.seed = 7;
+    let mut objects = base.clone();
+    objects.distractors.random_objects = 60;
+    objects.distractors.seed = 7;
+    let mut noise = base.clone();
+    noise.env.disturbances.state_noise_std = 0.2;
+    vec![boxes, objects, noise]
 }
 
 fn main() -> Result<()> {
@@ -94,6 +127,10 @@ fn main() -> Result<()> {
         "beta-start",
         "channels",
         "history",
+        "scene-prob",
+        "noise-prob",
+        "noise-max",
+        "select",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let rounds: usize = flags.parse_or("rounds", 10)?;
@@ -167,8 +204,19 @@ fn main() -> Result<()> {
         // `--lr-final 1e-3` (= lr) turns the annealing off.
         lr_final: Some(flags.parse_or("lr-final", 1e-4)?),
         lambda,
+        scene: SceneRandomization {
+            prob: flags.parse_or("scene-prob", 0.5)?,
+            ..Default::default()
+        },
+        state_noise_prob: flags.parse_or("noise-prob", 0.5)?,
+        state_noise_max: flags.parse_or("noise-max", DaggerConfig::default().state_noise_max)?,
         ..Default::default()
     };
+    let select = flags.get("select").unwrap_or("robust").to_string();
+    anyhow::ensure!(
+        select == "robust" || select == "clean",
+        "--select must be `robust` or `clean`, got `{select}`"
+    );
     let mut env_cfg = EnvConfig::for_track(track.clone());
     // Half of the rollouts start along the track, so every segment is seen
     // from the first round on.
@@ -178,6 +226,11 @@ fn main() -> Result<()> {
     let mut renderer = Renderer::new(RendererConfig::default())?;
     let mut eval_cfg = EvalConfig::for_track(track.clone());
     eval_cfg.seed = seed + 1000;
+    let probes = if select == "robust" {
+        probe_configs(&eval_cfg)
+    } else {
+        Vec::new()
+    };
     std::fs::create_dir_all("results")?;
     // Named after the output, so runs with different `--out` do not share it.
     let out_stem = std::path::Path::new(&out)
@@ -190,7 +243,7 @@ fn main() -> Result<()> {
     let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path)?);
     writeln!(
         csv,
-        "round,beta,samples,action_loss,latent_loss,fresh_action_loss,episodes,finished,teacher_share,rollout_steps_per_s,eval_successes,eval_lap_time_s,wall_s"
+        "round,beta,samples,action_loss,latent_loss,fresh_action_loss,episodes,finished,teacher_share,disturbed_share,noisy_share,rollout_steps_per_s,eval_successes,eval_lap_time_s,probe_successes,wall_s"
     )?;
     println!(
         "track {}: teacher {teacher_path}, encoder {enc_path} (z = {}), {rounds} rounds × {} envs × {} steps, λ = {lambda}",
@@ -198,15 +251,20 @@ fn main() -> Result<()> {
     );
     let bar = ProgressBar::new(rounds as u64);
     let t0 = Instant::now();
-    let mut best: Option<EvalReport> = None;
+    let mut best: Option<(EvalReport, usize)> = None;
     let mut best_round = 0;
     let mut all = Vec::new();
     for r in 0..rounds {
         let s = dagger.round(&mut student, &teacher, &mut renderer)?;
         let report = evaluate_with_renderer(&mut student, &eval_cfg, Some(&mut renderer))?;
+        let probe_reports = probes
+            .iter()
+            .map(|p| evaluate_with_renderer(&mut student, p, Some(&mut renderer)))
+            .collect::<race_env::Result<Vec<_>>>()?;
+        let probe_ok: usize = probe_reports.iter().map(|p| p.successes).sum();
         writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{:.4},{:.0},{},{},{:.1}",
+            "{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.0},{},{},{},{:.1}",
             r,
             s.beta,
             s.samples,
@@ -216,9 +274,12 @@ fn main() -> Result<()> {
             s.episodes,
             s.finished,
             s.teacher_share,
+            s.disturbed_share,
+            s.noisy_share,
             s.rollout_steps_per_s,
             report.successes,
             report.lap_time_mean_s.map_or(f64::NAN, |l| l),
+            probe_ok,
             t0.elapsed().as_secs_f64()
         )?;
         csv.flush()?;
@@ -229,7 +290,7 @@ fn main() -> Result<()> {
             .map(|f| format!("{}@g{} t={:.1}", f.reason, f.gate_index, f.time_s))
             .collect();
         let line = format!(
-            "round {r}: β {:.2} samples {} L_A {:.4} L_E {:.4} fresh L_A {:.4} | {}/{} finished, teacher {:.0} % | {:.0} steps/s | eval {}/10 lap {:?} | {:.0} s {}",
+            "round {r}: β {:.2} samples {} L_A {:.4} L_E {:.4} fresh L_A {:.4} | {}/{} finished, teacher {:.0} % | {:.0} steps/s | eval {}/10 lap {:?} probes {}/{} | {:.0} s {}",
             s.beta,
             s.samples,
             s.action_loss,
@@ -241,6 +302,8 @@ fn main() -> Result<()> {
             s.rollout_steps_per_s,
             report.successes,
             report.lap_time_mean_s.map(|l| (l * 100.0).round() / 100.0),
+            probe_ok,
+            10 * probes.len(),
             t0.elapsed().as_secs_f64(),
             reasons.join(", ")
         );
@@ -251,7 +314,21 @@ fn main() -> Result<()> {
         }
         bar.inc(1);
         all.push(s);
-        if report.better_than(best.as_ref()) {
+        // Clean successes first; with `--select robust` then the probes'
+        // successes; then the clean lap time.
+        let better = match &best {
+            None => true,
+            Some((b, bp)) => {
+                if report.successes != b.successes {
+                    report.successes > b.successes
+                } else if probe_ok != *bp {
+                    probe_ok > *bp
+                } else {
+                    report.better_than(Some(b))
+                }
+            }
+        };
+        if better {
             student.tcn.save(&out)?;
             best_round = r;
             write_json(
@@ -271,13 +348,15 @@ fn main() -> Result<()> {
                     student: tcn_cfg.clone(),
                     rounds: all.clone(),
                     evaluation: report.clone(),
+                    select: select.clone(),
+                    probes: probe_reports.clone(),
                 },
             )?;
-            best = Some(report);
+            best = Some((report, probe_ok));
         }
     }
     bar.finish();
-    if let Some(r) = best {
+    if let Some((r, _)) = best {
         println!("best round {best_round} -> {out}");
         println!("{}\n{}", EvalReport::markdown_header(), r.markdown_row());
     }

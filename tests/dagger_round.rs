@@ -8,7 +8,8 @@
 use byol_encoder::{Encoder, EncoderConfig};
 use gate_render::{Renderer, RendererConfig};
 use policy_tcn::{
-    Dagger, DaggerConfig, MlpActorCritic, PolicyError, TcnConfig, TcnStudent, VisionStudent,
+    Dagger, DaggerConfig, MlpActorCritic, PolicyError, SceneRandomization, TcnConfig, TcnStudent,
+    VisionStudent,
 };
 use race_env::{EnvConfig, Track};
 
@@ -234,5 +235,92 @@ fn the_teacher_takes_over_where_the_student_strays() {
             msg.contains("takeover") || msg.contains("lr_final"),
             "{msg}"
         );
+    }
+}
+
+#[test]
+fn randomised_rollouts_disturb_the_scene_and_the_state() {
+    let teacher = circle_teacher();
+    let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
+    let run = |scene_prob: f64, noise_prob: f64, renderer: &mut Renderer| {
+        let encoder = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
+        let d = encoder.config().embedding_dim();
+        let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
+        let cfg = DaggerConfig {
+            envs: 4,
+            steps_per_round: 10,
+            updates: 1,
+            batch: 16,
+            scene: SceneRandomization {
+                prob: scene_prob,
+                period_steps: 2,
+                ..Default::default()
+            },
+            state_noise_prob: noise_prob,
+            ..Default::default()
+        };
+        let mut dagger =
+            Dagger::new(&student, cfg, EnvConfig::for_track(Track::circle()), 3).expect("dagger");
+        // β = 1: the teacher flies the same states in every run, so only
+        // what the student is shown differs.
+        dagger
+            .round(&mut student, &teacher, renderer)
+            .expect("round")
+    };
+    let clean = run(0.0, 0.0, &mut renderer);
+    let scene = run(1.0, 0.0, &mut renderer);
+    // The round leaves the renderer on the clean track scene.
+    assert!(renderer.scene().distractors.is_empty());
+    let noisy = run(0.0, 1.0, &mut renderer);
+    assert_eq!((clean.disturbed_share, clean.noisy_share), (0.0, 0.0));
+    assert_eq!((scene.disturbed_share, scene.noisy_share), (1.0, 0.0));
+    assert_eq!((noisy.disturbed_share, noisy.noisy_share), (0.0, 1.0));
+    assert_ne!(clean.fresh_action_loss, scene.fresh_action_loss);
+    assert_ne!(clean.fresh_action_loss, noisy.fresh_action_loss);
+    // Bad settings are refused by name.
+    let encoder = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
+    let student = VisionStudent::new(small_student(156), encoder).expect("student");
+    for (bad, name) in [
+        (
+            DaggerConfig {
+                scene: SceneRandomization {
+                    prob: 2.0,
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            "prob",
+        ),
+        (
+            DaggerConfig {
+                scene: SceneRandomization {
+                    period_steps: 0,
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            "period_steps",
+        ),
+        (
+            DaggerConfig {
+                scene: SceneRandomization {
+                    brightness: [1.0, 0.5],
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            "brightness",
+        ),
+        (
+            DaggerConfig {
+                state_noise_max: f32::NAN,
+                ..Default::default()
+            },
+            "state_noise_max",
+        ),
+    ] {
+        let err = Dagger::new(&student, bad, EnvConfig::for_track(Track::circle()), 3)
+            .expect_err("bad config accepted");
+        assert!(err.to_string().contains(name), "{err}");
     }
 }

@@ -22,10 +22,18 @@
 //! mistakes are recorded and labelled, but they no longer end the
 //! episode in a crash, so the rollouts cover the whole lap instead of
 //! piling up crash-recovery states from its first hard segment.
+//!
+//! Optionally ([`DaggerConfig::scene`], [`DaggerConfig::state_noise_prob`])
+//! the rollouts are domain-randomised: every `period_steps` steps the
+//! rendered scene is redrawn, with random blue boxes, random objects,
+//! brightness and hue, and a share of the episodes feed the student a
+//! state with Gaussian noise of a per-episode std. The labels stay the
+//! teacher's clean ones, so the student learns to act as the teacher would
+//! whatever it sees.
 
 use candle_core::Tensor;
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
-use gate_render::{ImageBatch, RenderSettings, Renderer};
+use gate_render::{DistractorConfig, ImageBatch, RenderSettings, Renderer};
 use race_env::{
     ACTION_DIM, EnvConfig, RaceVecEnv, STUDENT_STATE_DIM, StepBuffers, TEACHER_OBS_DIM, VecEnv,
 };
@@ -80,6 +88,83 @@ pub struct DaggerConfig {
     /// from `lr` to `lr_final` along a cosine over the round and restarts
     /// at `lr` in the next (default: `None`, constant `lr`).
     pub lr_final: Option<f64>,
+    /// Visual domain randomisation of the rollouts (default: off).
+    pub scene: SceneRandomization,
+    /// Share of rollout episodes in which the student's sensed state gets
+    /// Gaussian noise (all components but the previous action, as
+    /// `race_env::Disturbances::state_noise_std`), with a std drawn per
+    /// episode uniformly in `[0, state_noise_max]` (default: 0, off).
+    pub state_noise_prob: f64,
+    /// Largest per-episode noise std of those episodes (default: 0.25).
+    pub state_noise_max: f32,
+}
+
+/// Visual domain randomisation of the DAgger rollouts: every
+/// `period_steps` control steps the scene all envs are rendered in is
+/// redrawn. With probability `prob` the new period is disturbed, and then
+/// each of four disturbances is present independently with probability
+/// 1/2: blue boxes (count uniform in `1..=max_blue_boxes`), random objects
+/// (`1..=max_random_objects`), a brightness scale (uniform in
+/// `brightness`) and a hue shift (uniform in ±`max_hue_shift`). Placements
+/// are seeded from the trainer's generator, so runs are reproducible.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SceneRandomization {
+    /// Probability that a period is disturbed (default: 0, off).
+    pub prob: f64,
+    /// Control steps between redraws (default: 100).
+    pub period_steps: usize,
+    /// Most blue boxes in a disturbed period (default: 60).
+    pub max_blue_boxes: usize,
+    /// Most random objects in a disturbed period (default: 60).
+    pub max_random_objects: usize,
+    /// Range of the brightness scale (default: [0.4, 1.2]).
+    pub brightness: [f32; 2],
+    /// Largest absolute hue shift, as a fraction of the wheel (default: 0.5).
+    pub max_hue_shift: f32,
+}
+
+impl Default for SceneRandomization {
+    fn default() -> Self {
+        Self {
+            prob: 0.0,
+            period_steps: 100,
+            max_blue_boxes: 60,
+            max_random_objects: 60,
+            brightness: [0.4, 1.2],
+            max_hue_shift: 0.5,
+        }
+    }
+}
+
+impl SceneRandomization {
+    fn validate(&self) -> Result<()> {
+        let bad = |what: &str, v: String| {
+            Err(PolicyError::Config(format!(
+                "SceneRandomization: {what}, got {v}"
+            )))
+        };
+        if !(0.0..=1.0).contains(&self.prob) {
+            return bad("prob must be in [0, 1]", format!("{}", self.prob));
+        }
+        if self.period_steps == 0 {
+            return bad("period_steps must be > 0", "0".into());
+        }
+        let [lo, hi] = self.brightness;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
+            return bad(
+                "brightness must be a finite range [lo, hi] with 0 <= lo <= hi",
+                format!("{:?}", self.brightness),
+            );
+        }
+        if !(self.max_hue_shift.is_finite() && self.max_hue_shift >= 0.0) {
+            return bad(
+                "max_hue_shift must be finite and >= 0",
+                format!("{}", self.max_hue_shift),
+            );
+        }
+        Ok(())
+    }
 }
 
 impl Default for DaggerConfig {
@@ -98,6 +183,9 @@ impl Default for DaggerConfig {
             augment: byol_encoder::AugmentConfig::default(),
             takeover: 0.0,
             lr_final: None,
+            scene: SceneRandomization::default(),
+            state_noise_prob: 0.0,
+            state_noise_max: 0.25,
         }
     }
 }
@@ -133,6 +221,14 @@ pub struct RoundStats {
     /// beyond [`DaggerConfig::takeover`] (0 with takeover off).
     #[serde(default)]
     pub takeover_share: f64,
+    /// Share of the round's steps rendered in a disturbed scene
+    /// ([`DaggerConfig::scene`]).
+    #[serde(default)]
+    pub disturbed_share: f64,
+    /// Share of the round's steps on which the student's state was noised
+    /// ([`DaggerConfig::state_noise_prob`]).
+    #[serde(default)]
+    pub noisy_share: f64,
 }
 
 /// The aggregated dataset.
@@ -196,6 +292,19 @@ impl Dagger {
             return Err(PolicyError::Config(format!(
                 "DaggerConfig: augment_prob must be in [0, 1], got {}",
                 cfg.augment_prob
+            )));
+        }
+        cfg.scene.validate()?;
+        if !(0.0..=1.0).contains(&cfg.state_noise_prob) {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: state_noise_prob must be in [0, 1], got {}",
+                cfg.state_noise_prob
+            )));
+        }
+        if !(cfg.state_noise_max.is_finite() && cfg.state_noise_max >= 0.0) {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: state_noise_max must be finite and >= 0, got {}",
+                cfg.state_noise_max
             )));
         }
         let env = RaceVecEnv::new(env_cfg, cfg.envs, seed)
@@ -317,9 +426,9 @@ impl Dagger {
         let beta = self.beta(self.round);
         let rerr = |e: race_env::RaceError| PolicyError::Config(e.to_string());
         let gerr = |e: gate_render::RenderError| PolicyError::Config(format!("renderer: {e}"));
-        renderer
-            .set_scene(&self.env.config().track.scene())
-            .map_err(gerr)?;
+        let base_scene = self.env.config().track.scene();
+        renderer.set_scene(&base_scene).map_err(gerr)?;
+        let mut disturbed = false;
         let mut obs = vec![0f32; n * TEACHER_OBS_DIM];
         self.env.reset(&mut obs).map_err(rerr)?;
         for i in 0..n {
@@ -328,6 +437,9 @@ impl Dagger {
         let mut last: Vec<usize> = vec![usize::MAX; n];
         // Per-env augmentation seed of the current episode (None: clean).
         let mut aug: Vec<Option<u64>> = (0..n).map(|_| self.draw_augment()).collect();
+        // Per-env state-noise std of the current episode (0: clean).
+        let mut noise: Vec<f32> = (0..n).map(|_| self.draw_noise()).collect();
+        let (mut disturbed_steps, mut noisy_steps) = (0usize, 0usize);
         let mut buf = StepBuffers::new(n, TEACHER_OBS_DIM);
         let mut state = vec![0f32; n * STUDENT_STATE_DIM];
         let mut images = ImageBatch::default();
@@ -336,11 +448,29 @@ impl Dagger {
         let (mut episodes, mut finished) = (0usize, 0usize);
         let (mut teacher_steps, mut takeovers) = (0usize, 0usize);
         let t0 = std::time::Instant::now();
-        for _ in 0..self.cfg.steps_per_round {
+        for step in 0..self.cfg.steps_per_round {
+            if self.cfg.scene.prob > 0.0 && step % self.cfg.scene.period_steps == 0 {
+                let (scene, settings, d) = self.draw_scene(&base_scene);
+                if d || disturbed {
+                    renderer.set_scene(&scene).map_err(gerr)?;
+                }
+                self.render = settings;
+                disturbed = d;
+            }
+            disturbed_steps += usize::from(disturbed) * n;
             // Teacher labels (actions clamped as the env applies them).
             let (ta, tl) = teacher.labels(&obs)?;
             // Student inputs and actions.
             self.env.write_student_state(&mut state).map_err(rerr)?;
+            for (i, &std) in noise.iter().enumerate() {
+                if std > 0.0 {
+                    noisy_steps += 1;
+                    let row = &mut state[i * STUDENT_STATE_DIM..(i + 1) * STUDENT_STATE_DIM];
+                    for v in &mut row[..STUDENT_STATE_DIM - ACTION_DIM] {
+                        *v += std * self.gauss();
+                    }
+                }
+            }
             renderer
                 .render_into(&self.env.body_poses(), &self.render, &mut images)
                 .map_err(gerr)?;
@@ -391,10 +521,16 @@ impl Dagger {
                     student.reset_env(i);
                     last[i] = usize::MAX;
                     aug[i] = self.draw_augment();
+                    noise[i] = self.draw_noise();
                 }
             }
         }
         let rollout_sps = (n * self.cfg.steps_per_round) as f64 / t0.elapsed().as_secs_f64();
+        // The next round (and any caller's renderer use) starts clean.
+        if disturbed {
+            renderer.set_scene(&base_scene).map_err(gerr)?;
+        }
+        self.render = RenderSettings::default();
         // How the student does on where it flew, before training on it.
         let fresh: Vec<usize> = (first_new..self.samples()).collect();
         let (fresh_la, _) = self.eval_loss(student, &fresh)?;
@@ -458,9 +594,62 @@ impl Dagger {
             rollout_steps_per_s: rollout_sps,
             teacher_share: teacher_steps as f64 / (n * self.cfg.steps_per_round) as f64,
             takeover_share: takeovers as f64 / (n * self.cfg.steps_per_round) as f64,
+            disturbed_share: disturbed_steps as f64 / (n * self.cfg.steps_per_round) as f64,
+            noisy_share: noisy_steps as f64 / (n * self.cfg.steps_per_round) as f64,
         };
         self.round += 1;
         Ok(stats)
+    }
+
+    /// The state-noise std of a new episode (0: clean).
+    fn draw_noise(&mut self) -> f32 {
+        if self.cfg.state_noise_prob > 0.0 && self.rng.random::<f64>() < self.cfg.state_noise_prob {
+            self.cfg.state_noise_max * self.rng.random::<f32>()
+        } else {
+            0.0
+        }
+    }
+
+    /// A standard normal draw (Box–Muller).
+    fn gauss(&mut self) -> f32 {
+        let u1: f32 = self.rng.random::<f32>().max(f32::MIN_POSITIVE);
+        let u2: f32 = self.rng.random();
+        (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+    }
+
+    /// The scene and image settings of a new period, and whether it is
+    /// disturbed ([`SceneRandomization`]).
+    fn draw_scene(
+        &mut self,
+        base: &gate_render::Scene,
+    ) -> (gate_render::Scene, RenderSettings, bool) {
+        let sr = self.cfg.scene.clone();
+        let mut settings = RenderSettings::default();
+        if self.rng.random::<f64>() >= sr.prob {
+            return (base.clone(), settings, false);
+        }
+        let pick = |max: usize, rng: &mut SmallRng| {
+            if max > 0 && rng.random::<bool>() {
+                rng.random_range(1..=max)
+            } else {
+                0
+            }
+        };
+        let blue_boxes = pick(sr.max_blue_boxes, &mut self.rng);
+        let random_objects = pick(sr.max_random_objects, &mut self.rng);
+        if self.rng.random::<bool>() {
+            let [lo, hi] = sr.brightness;
+            settings.brightness = lo + (hi - lo) * self.rng.random::<f32>();
+        }
+        if self.rng.random::<bool>() {
+            settings.hue_shift = sr.max_hue_shift * (2.0 * self.rng.random::<f32>() - 1.0);
+        }
+        let scene = base.clone().with_distractors(&DistractorConfig {
+            blue_boxes,
+            random_objects,
+            seed: self.rng.random(),
+        });
+        (scene, settings, true)
     }
 
     fn draw_augment(&mut self) -> Option<u64> {
