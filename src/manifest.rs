@@ -3,25 +3,13 @@
 
 use serde::Serialize;
 
-/// The current git revision (`git rev-parse HEAD`), with `-dirty` when the
-/// work tree has uncommitted changes; `unknown` outside a repository.
+/// The git revision the running binary was built from (`git rev-parse
+/// HEAD` at build time, with `-dirty` when the work tree then had
+/// uncommitted changes to tracked files; `unknown` outside a repository).
+/// Embedded by the build script, so a run started from an old binary
+/// records the code it actually runs.
 pub fn git_revision() -> String {
-    let run = |args: &[&str]| {
-        std::process::Command::new("git")
-            .args(args)
-            .output()
-            .ok()
-            .filter(|o| o.status.success())
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-    };
-    match run(&["rev-parse", "HEAD"]) {
-        Some(rev) => {
-            let dirty = run(&["status", "--porcelain", "--untracked-files=no"])
-                .is_some_and(|s| !s.is_empty());
-            if dirty { format!("{rev}-dirty") } else { rev }
-        }
-        None => "unknown".into(),
-    }
+    env!("VISION_RACING_GIT_REVISION").to_string()
 }
 
 /// The command line that started this process.
