@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--scene-prob 0.5] [--noise-prob 0.5] [--noise-max 0.25] [--select robust] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr 1e-3] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--scene-prob 0.5] [--noise-prob 0.5] [--noise-max 0.25] [--select robust] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -20,7 +20,7 @@
 //! `--takeover D` lets the teacher fly any rollout step where the
 //! student's action is more than D (L2, normalised units) from its own
 //! (SafeDAgger-style; the step is still recorded and labelled; `0` turns
-//! it off), and `--lr-final F` anneals the learning rate from 1e-3 to F
+//! it off), and `--lr-final F` anneals the learning rate from `--lr` (1e-3) to F
 //! along a cosine within every round (see `policy_tcn::DaggerConfig`).
 //! The defaults (1600 updates per round, takeover 0.25, final LR 1e-4) are
 //! the settings of the shipped students; Split-S also takes `--steps 450`
@@ -131,6 +131,7 @@ fn main() -> Result<()> {
         "noise-prob",
         "noise-max",
         "select",
+        "lr",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let rounds: usize = flags.parse_or("rounds", 10)?;
@@ -203,6 +204,7 @@ fn main() -> Result<()> {
         takeover: flags.parse_or("takeover", 0.25)?,
         // `--lr-final 1e-3` (= lr) turns the annealing off.
         lr_final: Some(flags.parse_or("lr-final", 1e-4)?),
+        lr: flags.parse_or("lr", DaggerConfig::default().lr)?,
         lambda,
         scene: SceneRandomization {
             prob: flags.parse_or("scene-prob", 0.5)?,
