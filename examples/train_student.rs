@@ -22,18 +22,19 @@
 //! (SafeDAgger-style; the step is still recorded and labelled; `0` turns
 //! it off), and `--lr-final F` anneals the learning rate from `--lr` (1e-3) to F
 //! along a cosine within every round (see `policy_tcn::DaggerConfig`).
-//! The defaults (1600 updates per round, takeover 0.25, final LR 1e-4) are
-//! the settings of the shipped students; Split-S also takes `--steps 450`
+//! The defaults (1600 updates per round, takeover 0.25, final LR 1e-4,
+//! the randomisation below, `--select robust`) are the settings of the
+//! shipped circle and figure8 students; Split-S also takes `--steps 450`
 //! (its lap is 8.8 s, longer than a 300-step rollout). With these
-//! defaults a round took 4–5 min here while other jobs shared the two
-//! cores; with `--updates 800 --takeover 0` and one other training,
-//! 98–142 s. `--state-noise S`
-//! adds Gaussian noise of std S to the student's sensed state in the
-//! rollouts (the teacher's labels stay clean), so the student learns to
-//! act on noisy estimates (Table III). `--init S` continues from the
-//! student checkpoint S (weights and input statistics) instead of a fresh
+//! defaults a round took 185–205 s here (300 steps) while one other
+//! training shared the two cores. `--state-noise S` adds Gaussian noise
+//! of fixed std S to the student's sensed state in every rollout episode
+//! (on top of `--noise-prob`). `--init S` continues from the student
+//! checkpoint S (weights and input statistics) instead of a fresh
 //! network, with a new aggregate; `--beta-start 0` then lets it fly alone
-//! from the first round. `--channels` and `--history` size the TCN
+//! from the first round (a continuation on Split-S with `--lr 3e-4` fell
+//! from 9/10 to 0/10 in its first round: the new aggregate holds only the
+//! new rollouts). `--channels` and `--history` size the TCN
 //! (`policy_tcn::TcnConfig`; ignored with `--init`, which keeps the
 //! checkpoint's).
 //!

@@ -1,6 +1,6 @@
 //! Train the state-based teacher with PPO on one track.
 //!
-//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--progress center-line|gate-distance] [--after-gate-prob 0.3]`
+//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--progress center-line|gate-distance] [--after-gate-prob 0.3] [--patience N]`
 //!
 //! Trains `policy_tcn::MlpActorCritic` (43 → 128 → 128 → 4, ReLU) with the
 //! progress + perception-aware reward (the paper's teacher; `--no-perception`
@@ -14,7 +14,10 @@
 //! (success first, then lap time) in `models/teacher-<track>.safetensors`
 //! (`-noperc` suffix for the ablation) with its JSON config and a manifest
 //! `…-manifest.json` (command, seed, git revision, steps, wall time,
-//! evaluation report). Per-iteration metrics go to
+//! evaluation report). `--patience N` stops the run once the best
+//! checkpoint succeeds 10/10 and N evaluations in a row have not bettered
+//! it (default 0: run all `--steps`; the learning rate still anneals over
+//! `--steps`). Per-iteration metrics go to
 //! `results/train_teacher-<track>.csv`. On this 2-core machine one million
 //! env steps take about a minute.
 
@@ -62,12 +65,15 @@ fn main() -> Result<()> {
         "progress",
         "after-gate-prob",
         "out",
+        "patience",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let steps: u64 = flags.parse_or("steps", 20_000_000)?;
     let seed: u64 = flags.parse_or("seed", 0)?;
     let n_envs: usize = flags.parse_or("envs", 128)?;
     let eval_every: usize = flags.parse_or("eval-every", 10)?;
+    // 0: run all `--steps`.
+    let patience: usize = flags.parse_or("patience", 0)?;
     let perception = !flags.has("no-perception");
     let suffix = if perception { "" } else { "-noperc" };
     let out = flags
@@ -140,6 +146,8 @@ fn main() -> Result<()> {
     let mut best: Option<EvalReport> = None;
     let mut best_steps = 0u64;
     let mut last_steps = 0u64;
+    let mut since_best = 0usize;
+    let mut stopped_early = false;
     ppo.train(&mut env, steps, Some(&mut csv), |log, model| {
         bar.set_position(log.env_steps);
         last_steps = log.env_steps;
@@ -187,6 +195,9 @@ fn main() -> Result<()> {
                 write_json(&manifest_path, &manifest)
                     .map_err(|e| ppo::PpoError::Io(e.to_string()))?;
                 best = Some(report);
+                since_best = 0;
+            } else {
+                since_best += 1;
             }
             let line = format!(
                 "{:>9} steps {:>5.0} s: {msg} {}",
@@ -201,11 +212,23 @@ fn main() -> Result<()> {
             }
         }
         bar.set_message(msg);
+        let converged = best
+            .as_ref()
+            .is_some_and(|b| b.successes == eval_cfg.episodes);
+        if patience > 0 && converged && since_best >= patience {
+            stopped_early = true;
+            return Ok(Control::Stop);
+        }
         Ok(Control::Continue)
     })?;
     bar.finish();
     let wall = t0.elapsed().as_secs_f64();
     println!("trained {last_steps} steps in {wall:.0} s");
+    if stopped_early {
+        println!(
+            "stopped: {patience} evaluations without a better checkpoint since it reached 10/10"
+        );
+    }
     match best {
         Some(r) => {
             println!("best checkpoint at {best_steps} steps -> {out}");

@@ -15,9 +15,13 @@ set -euo pipefail
 track="${1:-circle}"
 rounds="${2:-6}"
 case "$track" in
-  circle) teacher_flags=(--steps 6000000) ;;
-  figure8) teacher_flags=(--steps 15000000 --progress gate-distance) ;;
-  splits) teacher_flags=(--steps 15000000 --progress gate-distance --after-gate-prob 0.3) ;;
+  # The shipped teachers' settings; `--patience 20` stops 20 evaluations
+  # (1.6 M steps) after the last improvement once the teacher flies 10/10
+  # (the shipped circle teacher's best came at 4.5 M steps; a 6 M-step
+  # schedule, with its faster LR decay, got stuck hovering before gate 1).
+  circle) teacher_flags=(--steps 15000000 --patience 20) ;;
+  figure8) teacher_flags=(--steps 15000000 --progress gate-distance --patience 20) ;;
+  splits) teacher_flags=(--steps 15000000 --progress gate-distance --after-gate-prob 0.3 --patience 20) ;;
   *) echo "unknown track '$track' (circle, figure8, splits)" >&2; exit 2 ;;
 esac
 student_flags=(--track "$track" --rounds "$rounds")
