@@ -15,11 +15,13 @@ set -euo pipefail
 track="${1:-circle}"
 rounds="${2:-6}"
 case "$track" in
-  # The shipped teachers' settings; `--patience 20` stops 20 evaluations
-  # (1.6 M steps) after the last improvement once the teacher flies 10/10
-  # (the shipped circle teacher's best came at 4.5 M steps; a 6 M-step
-  # schedule, with its faster LR decay, got stuck hovering before gate 1).
-  circle) teacher_flags=(--steps 15000000 --patience 20) ;;
+  # `--patience 20` stops 20 evaluations (1.6 M steps) after the last
+  # improvement once the teacher flies 10/10. Circle uses the gate-distance
+  # progress like the other tracks: with today's training terminations the
+  # shipped circle teacher's settings (centre-line progress, trained with
+  # older code) got stuck hovering before gate 1 (6 M steps) or gate 3
+  # (15 M steps, 0/10 at 13 M).
+  circle) teacher_flags=(--steps 15000000 --progress gate-distance --patience 20) ;;
   figure8) teacher_flags=(--steps 15000000 --progress gate-distance --patience 20) ;;
   splits) teacher_flags=(--steps 15000000 --progress gate-distance --after-gate-prob 0.3 --patience 20) ;;
   *) echo "unknown track '$track' (circle, figure8, splits)" >&2; exit 2 ;;
