@@ -32,6 +32,7 @@ student_flags=(--track "$track" --rounds "$rounds")
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
 cargo build --release --examples
+rev="$(git rev-parse HEAD)"
 dir="runs/pipeline-$track"
 rm -rf "$dir"
 mkdir -p "$dir"
@@ -60,7 +61,7 @@ stage race cargo run --release --example race -- --track "$track"
   echo "{"
   echo "  \"track\": \"$track\","
   echo "  \"student_rounds\": $rounds,"
-  echo "  \"git_revision\": \"$(git -C "$root" rev-parse HEAD)\","
+  echo "  \"git_revision_at_start\": \"$rev\","
   for s in "${stages[@]}"; do echo "  $s,"; done
   echo "  \"total_to_student_s\": $total"
   echo "}"
