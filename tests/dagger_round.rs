@@ -280,35 +280,30 @@ fn randomised_rollouts_disturb_the_scene_and_the_state() {
     // Bad settings are refused by name.
     let encoder = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
     let student = VisionStudent::new(small_student(156), encoder).expect("student");
+    let with_scene = |scene: SceneRandomization| DaggerConfig {
+        scene,
+        ..Default::default()
+    };
     for (bad, name) in [
         (
-            DaggerConfig {
-                scene: SceneRandomization {
-                    prob: 2.0,
-                    ..Default::default()
-                },
+            with_scene(SceneRandomization {
+                prob: 2.0,
                 ..Default::default()
-            },
+            }),
             "prob",
         ),
         (
-            DaggerConfig {
-                scene: SceneRandomization {
-                    period_steps: 0,
-                    ..Default::default()
-                },
+            with_scene(SceneRandomization {
+                period_steps: 0,
                 ..Default::default()
-            },
+            }),
             "period_steps",
         ),
         (
-            DaggerConfig {
-                scene: SceneRandomization {
-                    brightness: [1.0, 0.5],
-                    ..Default::default()
-                },
+            with_scene(SceneRandomization {
+                brightness: [1.0, 0.5],
                 ..Default::default()
-            },
+            }),
             "brightness",
         ),
         (
