@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr 1e-3] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--scene-prob 0.5] [--noise-prob 0.5] [--noise-max 0.25] [--select robust] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr 1e-3] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--scene-prob 0.5] [--noise-prob 0.5] [--noise-max 0.25] [--select robust] [--cutout-prob 0.5] [--max-cutouts 3] [--max-cutout-px 20] [--cutout-period 0] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -45,6 +45,16 @@
 //! with probability 1/2); a share `--noise-prob` of the episodes feed the
 //! student a state with Gaussian noise of a per-episode std uniform in
 //! `[0, --noise-max]`. `--scene-prob 0 --noise-prob 0` turns both off.
+//! The frames of the `--augment` episodes go through the encoder's
+//! training augmentations (`byol_encoder::AugmentConfig`): a random
+//! convolution and, with probability `--cutout-prob` (0.5), 1 to
+//! `--max-cutouts` (3) rectangles of a random colour with sides up to
+//! `--max-cutout-px` (20) px, one draw per episode; `--cutout-period K`
+//! redraws the rectangles every K control steps (the convolution stays).
+//! These, not the test-time disturbances, are what the paper trains with:
+//! `--scene-prob 0 --select clean` keeps blue boxes, random objects,
+//! brightness and hue out of training and of model selection, as in the
+//! paper (state noise is still seen unless `--noise-prob 0`).
 //! `--select robust` (the default) keeps, among the rounds with the most
 //! clean successes, the one that succeeds most often in three probes run
 //! after every round (60 blue boxes, 60 random objects, both placed with
@@ -133,6 +143,10 @@ fn main() -> Result<()> {
         "noise-max",
         "select",
         "lr",
+        "cutout-period",
+        "cutout-prob",
+        "max-cutouts",
+        "max-cutout-px",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let rounds: usize = flags.parse_or("rounds", 10)?;
@@ -196,11 +210,19 @@ fn main() -> Result<()> {
         None => (TcnStudent::new(tcn_cfg.clone(), seed)?, tcn_cfg),
     };
     let mut student = VisionStudent::new(tcn, encoder)?;
+    let aug_default = byol_encoder::AugmentConfig::default();
     let dcfg = DaggerConfig {
         envs: flags.parse_or("envs", 32)?,
         steps_per_round: flags.parse_or("steps", 300)?,
         updates: flags.parse_or("updates", 1600)?,
         augment_prob: augment,
+        augment: byol_encoder::AugmentConfig {
+            cutout_prob: flags.parse_or("cutout-prob", aug_default.cutout_prob)?,
+            max_cutouts: flags.parse_or("max-cutouts", aug_default.max_cutouts)?,
+            max_cutout_px: flags.parse_or("max-cutout-px", aug_default.max_cutout_px)?,
+            ..aug_default
+        },
+        cutout_period_steps: flags.parse_or("cutout-period", 0)?,
         beta_start: flags.parse_or("beta-start", 1.0)?,
         takeover: flags.parse_or("takeover", 0.25)?,
         // `--lr-final 1e-3` (= lr) turns the annealing off.

@@ -80,6 +80,12 @@ pub struct DaggerConfig {
     pub augment_prob: f64,
     /// The augmentations used for those episodes.
     pub augment: byol_encoder::AugmentConfig,
+    /// When above 0, an augmented episode keeps its random convolution but
+    /// redraws its cutout-color rectangles every this many control steps,
+    /// so the student sees occluders that appear, move and vanish rather
+    /// than the same rectangles stuck on the lens for the whole episode
+    /// (default: 0, one draw of both per episode).
+    pub cutout_period_steps: usize,
     /// Teacher takeover threshold: on a step where the L2 distance between
     /// the student's (clamped) action and the teacher's exceeds it, the
     /// teacher's action is executed, whatever β (default: 0, off).
@@ -181,6 +187,7 @@ impl Default for DaggerConfig {
             max_samples: 400_000,
             augment_prob: 0.0,
             augment: byol_encoder::AugmentConfig::default(),
+            cutout_period_steps: 0,
             takeover: 0.0,
             lr_final: None,
             scene: SceneRandomization::default(),
@@ -292,6 +299,22 @@ impl Dagger {
             return Err(PolicyError::Config(format!(
                 "DaggerConfig: augment_prob must be in [0, 1], got {}",
                 cfg.augment_prob
+            )));
+        }
+        for (name, p) in [
+            ("augment.random_conv_prob", cfg.augment.random_conv_prob),
+            ("augment.cutout_prob", cfg.augment.cutout_prob),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(PolicyError::Config(format!(
+                    "DaggerConfig: {name} must be in [0, 1], got {p}"
+                )));
+            }
+        }
+        if cfg.augment.max_cutouts == 0 || cfg.augment.min_cutout_px > cfg.augment.max_cutout_px {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: augment needs max_cutouts >= 1 and min_cutout_px <= max_cutout_px, got max_cutouts = {}, min_cutout_px = {}, max_cutout_px = {}",
+                cfg.augment.max_cutouts, cfg.augment.min_cutout_px, cfg.augment.max_cutout_px
             )));
         }
         cfg.scene.validate()?;
@@ -475,7 +498,7 @@ impl Dagger {
                 .render_into(&self.env.body_poses(), &self.render, &mut images)
                 .map_err(gerr)?;
             if aug.iter().any(Option::is_some) {
-                self.augment_images(&mut images, &aug);
+                self.augment_images(&mut images, &aug, step);
             }
             let feats = student.step_features(&images, &state)?;
             student.push(&feats);
@@ -657,15 +680,34 @@ impl Dagger {
             .then(|| self.rng.random())
     }
 
-    /// Applies each env's episode augmentation to its frame in place.
-    fn augment_images(&self, images: &mut ImageBatch, aug: &[Option<u64>]) {
+    /// Applies each env's episode augmentation to its frame of rollout
+    /// step `step` in place (cutouts redrawn per
+    /// [`DaggerConfig::cutout_period_steps`]).
+    fn augment_images(&self, images: &mut ImageBatch, aug: &[Option<u64>], step: usize) {
         let (h, w) = (images.height, images.width);
         let len = h * w * 3;
+        let period = self.cfg.cutout_period_steps;
         for (i, seed) in aug.iter().enumerate() {
-            let Some(seed) = seed else { continue };
+            let Some(seed) = *seed else { continue };
             let px = &mut images.data[i * len..(i + 1) * len];
             let f: Vec<f32> = px.iter().map(|&b| b as f32 / 255.0).collect();
-            let out = byol_encoder::augment_batch(&f, 1, h, w, &self.cfg.augment, *seed);
+            // A fresh, reproducible cutout seed per period of the episode.
+            let out = match step.checked_div(period) {
+                None => byol_encoder::augment_batch(&f, 1, h, w, &self.cfg.augment, seed),
+                Some(k) => {
+                    let conv = byol_encoder::AugmentConfig {
+                        cutout_prob: 0.0,
+                        ..self.cfg.augment
+                    };
+                    let cut = byol_encoder::AugmentConfig {
+                        random_conv_prob: 0.0,
+                        ..self.cfg.augment
+                    };
+                    let once = byol_encoder::augment_batch(&f, 1, h, w, &conv, seed);
+                    let period_seed = seed ^ (k as u64 + 1).wrapping_mul(0xD1B5_4A32_D192_ED03);
+                    byol_encoder::augment_batch(&once, 1, h, w, &cut, period_seed)
+                }
+            };
             for (d, v) in px.iter_mut().zip(out) {
                 *d = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
             }
