@@ -139,7 +139,9 @@ fn augmented_episodes_change_what_the_student_sees() {
     let teacher = circle_teacher();
     let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
     let mut fresh = Vec::new();
-    for prob in [0.0, 1.0] {
+    // Clean; one draw of convolution and cutouts per episode; cutouts
+    // redrawn every 2 steps.
+    for (prob, period) in [(0.0, 0), (1.0, 0), (1.0, 2)] {
         let encoder = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
         let d = encoder.config().embedding_dim();
         let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
@@ -149,11 +151,16 @@ fn augmented_episodes_change_what_the_student_sees() {
             updates: 1,
             batch: 16,
             augment_prob: prob,
+            augment: byol_encoder::AugmentConfig {
+                cutout_prob: 1.0,
+                ..Default::default()
+            },
+            cutout_period_steps: period,
             ..Default::default()
         };
         let mut dagger =
             Dagger::new(&student, cfg, EnvConfig::for_track(Track::circle()), 3).expect("dagger");
-        // β = 1: the teacher flies the same states either way, so only
+        // β = 1: the teacher flies the same states every time, so only
         // the student's view of them differs.
         let r = dagger
             .round(&mut student, &teacher, &mut renderer)
@@ -164,15 +171,45 @@ fn augmented_episodes_change_what_the_student_sees() {
         fresh[0], fresh[1],
         "augmentation left the features unchanged"
     );
+    assert_ne!(
+        fresh[1], fresh[2],
+        "redrawing the cutouts left the features unchanged"
+    );
     let encoder = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
     let student = VisionStudent::new(small_student(156), encoder).expect("student");
-    let bad = DaggerConfig {
-        augment_prob: 1.5,
-        ..Default::default()
-    };
-    let err = Dagger::new(&student, bad, EnvConfig::for_track(Track::circle()), 3)
-        .expect_err("augment_prob 1.5 accepted");
-    assert!(err.to_string().contains("augment_prob"), "{err}");
+    for (bad, name) in [
+        (
+            DaggerConfig {
+                augment_prob: 1.5,
+                ..Default::default()
+            },
+            "augment_prob",
+        ),
+        (
+            DaggerConfig {
+                augment: byol_encoder::AugmentConfig {
+                    cutout_prob: -0.1,
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            "cutout_prob",
+        ),
+        (
+            DaggerConfig {
+                augment: byol_encoder::AugmentConfig {
+                    min_cutout_px: 30,
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            "min_cutout_px",
+        ),
+    ] {
+        let err = Dagger::new(&student, bad, EnvConfig::for_track(Track::circle()), 3)
+            .expect_err("bad augmentation accepted");
+        assert!(err.to_string().contains(name), "{err}");
+    }
 }
 
 #[test]
