@@ -42,11 +42,16 @@ use race_env::{EvalConfig, EvalReport, Policy, Track, evaluate_with_renderer};
 use serde::Serialize;
 use vision_racing::cli::Flags;
 use vision_racing::manifest::{command_line, git_revision, write_json};
-use vision_racing::models::{shipped_student, student_from};
+use vision_racing::models::{shipped_student, student_from, training_exposure};
 use vision_racing::plot::{Panel, Series, line_panels};
 
 #[derive(Serialize, Default)]
 struct TrackResults {
+    /// The student checkpoint evaluated, if any.
+    student_path: Option<String>,
+    /// What it saw in training of the tested disturbances
+    /// (`vision_racing::models::training_exposure`).
+    student_training: Option<String>,
     teacher: Option<EvalReport>,
     student: Option<EvalReport>,
     disturbances: BTreeMap<String, EvalReport>,
@@ -226,6 +231,13 @@ fn main() -> Result<()> {
             Some(p) => Some(student_from(p)?.0),
             None => shipped_student(&track)?.map(|(s, _)| s),
         };
+        if student.is_some() {
+            let p = custom
+                .clone()
+                .unwrap_or(format!("models/student-{name}.safetensors"));
+            res.student_training = Some(training_exposure(&p));
+            res.student_path = Some(p);
+        }
         if let Some(t) = teacher.as_mut() {
             res.teacher = Some(evaluate_with_renderer(t, &base, None)?);
             for &d in &drift {
@@ -282,6 +294,16 @@ fn main() -> Result<()> {
         command_line(),
         git_revision()
     )?;
+    writeln!(
+        md,
+        "Students (the paper's disturbances are not experienced during training):\n"
+    )?;
+    for (name, r) in &all {
+        if let (Some(p), Some(t)) = (&r.student_path, &r.student_training) {
+            writeln!(md, "- {name}: `{p}`: {t}.")?;
+        }
+    }
+    writeln!(md)?;
     writeln!(
         md,
         "## Table I: lap time (s) and success rate\n\n| track | teacher lap | teacher success | student lap | student success |\n|---|---|---|---|---|"

@@ -32,3 +32,96 @@ pub fn student_from(path: &str) -> Result<(VisionStudent, String)> {
     let what = format!("vision student from {path} (encoder {enc_path})");
     Ok((VisionStudent::new(tcn, encoder)?, what))
 }
+
+/// What the student at `path` saw in training of the disturbances the
+/// tables test, read from its manifest (`<path stem>-manifest.json`): the
+/// paper's disturbances are "not experienced during training", while
+/// `train_student`'s default domain randomisation shows the student blue
+/// boxes, random objects, brightness and hue changes (other placements
+/// and levels than the tables') and state noise, and `--select robust`
+/// picks the kept round with distractor probes. A checkpoint without a
+/// manifest is described as such.
+pub fn training_exposure(path: &str) -> String {
+    let manifest = path.replace(".safetensors", "-manifest.json");
+    let Some(v) = std::fs::read_to_string(&manifest)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    else {
+        return format!("no manifest ({manifest}): unknown");
+    };
+    let dagger = &v["dagger"];
+    let scene = dagger["scene"]["prob"].as_f64().unwrap_or(0.0);
+    // `--state-noise S` (fixed std in every episode) predates the manifest field.
+    let fixed_noise = v["command"].as_str().is_some_and(|c| {
+        let mut words = c.split_whitespace();
+        words.any(|w| w == "--state-noise")
+            && words
+                .next()
+                .and_then(|x| x.parse::<f64>().ok())
+                .is_some_and(|x| x > 0.0)
+    });
+    let noise = dagger["state_noise_prob"].as_f64().unwrap_or(0.0) > 0.0 || fixed_noise;
+    let select = v["select"].as_str().unwrap_or("clean");
+    let visual = if scene > 0.0 {
+        format!("visual disturbances seen in training (scene randomisation p = {scene})")
+    } else {
+        "visual disturbances unseen in training, as in the paper".to_string()
+    };
+    let noise = if noise {
+        "state noise seen in training".to_string()
+    } else {
+        "state noise unseen".to_string()
+    };
+    let select = if select == "robust" {
+        "round kept with distractor and noise probes"
+    } else {
+        "round kept by clean laps"
+    };
+    format!("{visual}; {noise}; {select}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::training_exposure;
+
+    fn with_manifest(name: &str, json: &str) -> String {
+        let dir = std::env::temp_dir().join(format!("vr-exposure-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        std::fs::write(dir.join(format!("{name}-manifest.json")), json).expect("manifest");
+        dir.join(format!("{name}.safetensors"))
+            .to_string_lossy()
+            .into_owned()
+    }
+
+    #[test]
+    fn the_manifest_tells_what_the_student_saw() {
+        let seen = with_manifest(
+            "seen",
+            r#"{"command": "train_student", "select": "robust",
+                "dagger": {"scene": {"prob": 0.5}, "state_noise_prob": 0.5}}"#,
+        );
+        let e = training_exposure(&seen);
+        assert!(e.starts_with("visual disturbances seen"), "{e}");
+        assert!(
+            e.contains("state noise seen") && e.contains("probes"),
+            "{e}"
+        );
+        // Manifests from before the randomisation have no scene field.
+        let old = with_manifest(
+            "old",
+            r#"{"command": "train_student -- --track circle", "dagger": {}}"#,
+        );
+        let e = training_exposure(&old);
+        assert!(e.starts_with("visual disturbances unseen"), "{e}");
+        assert!(
+            e.contains("state noise unseen") && e.contains("clean laps"),
+            "{e}"
+        );
+        let fixed = with_manifest(
+            "fixed",
+            r#"{"command": "train_student -- --state-noise 0.1", "dagger": {}}"#,
+        );
+        assert!(training_exposure(&fixed).contains("state noise seen"));
+        assert!(training_exposure("/nonexistent/x.safetensors").contains("unknown"));
+    }
+}
