@@ -25,7 +25,7 @@ use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Policy, Track, evaluate_with_renderer};
 use vision_racing::cli::Flags;
 use vision_racing::flight::{flight_gif, record_flight};
-use vision_racing::models::shipped_student;
+use vision_racing::models::{shipped_student, training_exposure};
 use vision_racing::plot::report_outputs;
 
 fn main() -> Result<()> {
@@ -54,6 +54,10 @@ fn main() -> Result<()> {
         "student" => match shipped_student(&track)? {
             Some((s, what)) => {
                 println!("policy: {what}");
+                println!(
+                    "trained with: {}",
+                    training_exposure(&format!("models/student-{}.safetensors", track.name))
+                );
                 Box::new(s)
             }
             None => {
