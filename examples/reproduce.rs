@@ -20,9 +20,12 @@
 //! I–III, Flightmare). A track without a shipped student gets "no student"
 //! cells; nothing of ours is filled in by hand. The embedding-alignment figure comes from
 //! `encoder_report`. The full run renders every step of every episode of
-//! the student (about 10 × 20 evaluations per track): 157 s here for the
-//! three tracks with their students, while one training shared the two
-//! cores (198 s with two); 42–94 s for one track with `--student`.
+//! the student (about 10 × 20 evaluations per track): 210 s here for the
+//! three tracks with their students on the idle machine (students that
+//! survive more disturbed episodes fly longer; 157 s with the previous
+//! Split-S student while one training shared the two cores); 42–95 s for
+//! one track with `--student`. The tables' header names each student and
+//! what of the tested disturbances it saw in training.
 //!
 //! `--student PATH` (with a single `--tracks` entry) evaluates that
 //! checkpoint in place of the shipped student and writes
