@@ -25,7 +25,7 @@ use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Policy, Track, evaluate_with_renderer};
 use vision_racing::cli::Flags;
 use vision_racing::flight::{flight_gif, record_flight};
-use vision_racing::models::{shipped_student, training_exposure};
+use vision_racing::models::{shipped_student, shipped_student_path, training_exposure};
 use vision_racing::plot::report_outputs;
 
 fn main() -> Result<()> {
@@ -56,7 +56,7 @@ fn main() -> Result<()> {
                 println!("policy: {what}");
                 println!(
                     "trained with: {}",
-                    training_exposure(&format!("models/student-{}.safetensors", track.name))
+                    training_exposure(&shipped_student_path(&track))
                 );
                 Box::new(s)
             }

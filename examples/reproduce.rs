@@ -45,7 +45,9 @@ use race_env::{EvalConfig, EvalReport, Policy, Track, evaluate_with_renderer};
 use serde::Serialize;
 use vision_racing::cli::Flags;
 use vision_racing::manifest::{command_line, git_revision, write_json};
-use vision_racing::models::{shipped_student, student_from, training_exposure};
+use vision_racing::models::{
+    shipped_student, shipped_student_path, student_from, training_exposure,
+};
 use vision_racing::plot::{Panel, Series, line_panels};
 
 #[derive(Serialize, Default)]
@@ -235,9 +237,7 @@ fn main() -> Result<()> {
             None => shipped_student(&track)?.map(|(s, _)| s),
         };
         if student.is_some() {
-            let p = custom
-                .clone()
-                .unwrap_or(format!("models/student-{name}.safetensors"));
+            let p = custom.clone().unwrap_or(shipped_student_path(&track));
             res.student_training = Some(training_exposure(&p));
             res.student_path = Some(p);
         }

@@ -10,21 +10,35 @@ use race_env::Track;
 /// the manifest says nothing), or `None` when no student is shipped. Also
 /// returns a description of what was loaded.
 pub fn shipped_student(track: &Track) -> Result<Option<(VisionStudent, String)>> {
-    let path = format!("models/student-{}.safetensors", track.name);
+    let path = shipped_student_path(track);
     if !std::path::Path::new(&path).exists() {
         return Ok(None);
     }
     student_from(&path).map(Some)
 }
 
+/// Where the shipped vision student of `track` lives:
+/// `models/student-<track>.safetensors`.
+pub fn shipped_student_path(track: &Track) -> String {
+    format!("models/student-{}.safetensors", track.name)
+}
+
+/// The manifest beside the checkpoint at `path` (`<path stem>-manifest.json`)
+/// and its parsed JSON, `None` when it is missing or unreadable.
+fn manifest_of(path: &str) -> (String, Option<serde_json::Value>) {
+    let manifest = path.replace(".safetensors", "-manifest.json");
+    let json = std::fs::read_to_string(&manifest)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    (manifest, json)
+}
+
 /// The vision student checkpoint at `path` with the encoder its manifest
 /// (`<path stem>-manifest.json`) names (`models/encoder.safetensors` when
 /// the manifest says nothing), and a description of what was loaded.
 pub fn student_from(path: &str) -> Result<(VisionStudent, String)> {
-    let manifest = path.replace(".safetensors", "-manifest.json");
-    let enc_path = std::fs::read_to_string(&manifest)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    let enc_path = manifest_of(path)
+        .1
         .and_then(|v| v["encoder"].as_str().map(String::from))
         .unwrap_or_else(|| "models/encoder.safetensors".into());
     let tcn = TcnStudent::load(path).with_context(|| format!("loading {path}"))?;
@@ -42,11 +56,8 @@ pub fn student_from(path: &str) -> Result<(VisionStudent, String)> {
 /// picks the kept round with distractor probes. A checkpoint without a
 /// manifest is described as such.
 pub fn training_exposure(path: &str) -> String {
-    let manifest = path.replace(".safetensors", "-manifest.json");
-    let Some(v) = std::fs::read_to_string(&manifest)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-    else {
+    let (manifest, json) = manifest_of(path);
+    let Some(v) = json else {
         return format!("no manifest ({manifest}): unknown");
     };
     let dagger = &v["dagger"];
