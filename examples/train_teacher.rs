@@ -1,6 +1,6 @@
 //! Train the state-based teacher with PPO on one track.
 //!
-//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--progress center-line|gate-distance] [--after-gate-prob 0.3] [--patience N]`
+//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--progress center-line|gate-distance] [--after-gate-prob 0.3] [--collision-margin 0.15] [--patience N] [--out path]`
 //!
 //! Trains `policy_tcn::MlpActorCritic` (43 → 128 → 128 → 4, ReLU) with the
 //! progress + perception-aware reward (the paper's teacher; `--no-perception`
@@ -8,7 +8,11 @@
 //! distance to the target gate instead of the centre-line progress, which the
 //! Figure8 and Split-S teachers need; `--after-gate-prob p` starts a share
 //! `p` of the episodes just after a random gate, flying on, which the Split-S
-//! teacher needs to learn what follows its stacked gates), starting half of the episodes spread along the track.
+//! teacher needs to learn what follows its stacked gates; `--collision-margin m`
+//! counts passing within `m` of a gate's frame as a collision, in training
+//! and in the checkpoint evaluation, so the teacher keeps that much room to
+//! spare, which a student imitating it under disturbances needs), starting
+//! half of the episodes spread along the track.
 //! Every `--eval-every` iterations (default 10) it runs the evaluation
 //! protocol (10 episodes, ±0.1 m start jitter) and keeps the best checkpoint
 //! (success first, then lap time) in `models/teacher-<track>.safetensors`
@@ -64,6 +68,7 @@ fn main() -> Result<()> {
         "no-perception",
         "progress",
         "after-gate-prob",
+        "collision-margin",
         "out",
         "patience",
     ])?;
@@ -89,6 +94,7 @@ fn main() -> Result<()> {
         // Share the curriculum starts between the two kinds.
         env_cfg.init.along_track_prob = 0.5 * (1.0 - env_cfg.init.after_gate_prob).min(1.0);
     }
+    env_cfg.collision_margin_m = flags.parse_or("collision-margin", 0.0)?;
     env_cfg.max_episode_s = 10.0;
     // In training, crossing the target gate's plane anywhere outside its
     // frame ends the episode: overshooting a gate must cost the crash
@@ -126,6 +132,7 @@ fn main() -> Result<()> {
 
     let mut eval_cfg = EvalConfig::for_track(track.clone());
     eval_cfg.env.reward = env_cfg.reward;
+    eval_cfg.env.collision_margin_m = env_cfg.collision_margin_m;
     eval_cfg.seed = seed + 1000;
     let mut baseline = BaselinePolicy::new(&track, &eval_cfg.env.airframe, Default::default())?;
     let baseline_lap = evaluate(&mut baseline, &eval_cfg)?.lap_time_mean_s;

@@ -238,6 +238,11 @@ pub struct EnvConfig {
     /// Crossing a target gate's plane this far outside its frame counts as
     /// a miss (m); farther crossings are ignored (default: 4.0; with 1.5 m, PPO learned to overshoot a gate beside it and then hover, stuck behind it).
     pub miss_margin_m: f32,
+    /// Clearance (m) added to the drone's radius when checking gate-frame
+    /// collisions (default: 0). A teacher trained with a margin > 0 learns
+    /// to pass the gates with that much room to spare, which a student
+    /// imitating it under disturbances needs; evaluation keeps 0.
+    pub collision_margin_m: f32,
     /// Observation written through [`VecEnv`] (default: teacher).
     pub obs_kind: ObsKind,
 }
@@ -254,6 +259,7 @@ impl Default for EnvConfig {
             dt_s: 0.02,
             max_episode_s: 20.0,
             miss_margin_m: 4.0,
+            collision_margin_m: 0.0,
             obs_kind: ObsKind::Teacher,
         }
     }
@@ -324,6 +330,24 @@ impl EnvConfig {
             return bad(
                 "miss_margin_m",
                 format!("must be >= 0, got {}", self.miss_margin_m),
+            );
+        }
+        let narrowest = self
+            .track
+            .gates
+            .iter()
+            .map(|g| 0.5 * g.opening_m)
+            .fold(f32::INFINITY, f32::min);
+        if !(self.collision_margin_m.is_finite()
+            && self.collision_margin_m >= 0.0
+            && DRONE_RADIUS_M + self.collision_margin_m < narrowest)
+        {
+            return bad(
+                "collision_margin_m",
+                format!(
+                    "must be >= 0 and leave room in the narrowest gate (half opening {narrowest} m, drone radius {DRONE_RADIUS_M} m), got {}",
+                    self.collision_margin_m
+                ),
             );
         }
         Ok(())
@@ -622,7 +646,7 @@ impl Shared {
             || self
                 .gates
                 .iter()
-                .any(|g| touches_frame(g, p, DRONE_RADIUS_M))
+                .any(|g| touches_frame(g, p, DRONE_RADIUS_M + cfg.collision_margin_m))
         {
             p = pos;
         }
@@ -703,7 +727,7 @@ impl Shared {
             } else {
                 self.gates
                     .iter()
-                    .position(|g| touches_frame(g, p1, DRONE_RADIUS_M))
+                    .position(|g| touches_frame(g, p1, DRONE_RADIUS_M + cfg.collision_margin_m))
                     .map(EpisodeEnd::GateCollision)
             };
             if crash.is_some() {

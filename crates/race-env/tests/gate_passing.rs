@@ -2,7 +2,8 @@
 //! level at 5 m/s along a gate's axis (thrust = g, zero rates, so it flies a
 //! straight line) passes it when aimed at the centre, crashes into the
 //! frame when aimed at a side bar, misses when aimed 2 m beside it, and
-//! fails when flying through it backwards. Lap timing: on a two-gate
+//! fails when flying through it backwards; a collision margin turns a pass
+//! 0.1 m from the bar into a crash. Lap timing: on a two-gate
 //! straight track flown at constant speed, the lap time is the distance to
 //! the last gate divided by the speed, to within one control step.
 
@@ -30,7 +31,17 @@ fn straight_track() -> Track {
 /// Flies from `start` with velocity `vel` under the hover command until the
 /// episode ends or 3 s pass; returns how it ended and the gates passed.
 fn fly(start: [f64; 3], vel: [f64; 3]) -> (Option<EpisodeEnd>, usize, f64) {
+    fly_with_margin(start, vel, 0.0)
+}
+
+/// [`fly`] with `collision_margin_m` added to the drone's radius.
+fn fly_with_margin(
+    start: [f64; 3],
+    vel: [f64; 3],
+    margin_m: f32,
+) -> (Option<EpisodeEnd>, usize, f64) {
     let mut cfg = EnvConfig::for_track(straight_track());
+    cfg.collision_margin_m = margin_m;
     cfg.init.jitter_m = 0.0;
     // No drag, so the coast is an exact straight line at constant speed.
     cfg.airframe.drag_n_s_m = [0.0; 3];
@@ -64,6 +75,33 @@ fn through_the_frame_crashes() {
     let (end, passed, _) = fly([-2.0, 0.875, 2.0], [5.0, 0.0, 0.0]);
     assert_eq!(end, Some(EpisodeEnd::GateCollision(0)));
     assert_eq!(passed, 0);
+}
+
+#[test]
+fn a_collision_margin_turns_a_close_pass_into_a_crash() {
+    // 0.5 m off-centre: the 0.15 m drone clears the bar (inner edge at
+    // 0.75 m) by 0.1 m, which a 0.15 m margin does not leave.
+    let close = [-2.0, 0.5, 2.0];
+    let (end, passed, _) = fly_with_margin(close, [5.0, 0.0, 0.0], 0.0);
+    assert_eq!((end, passed), (Some(EpisodeEnd::Finished), 2));
+    let (end, passed, _) = fly_with_margin(close, [5.0, 0.0, 0.0], 0.15);
+    assert_eq!((end, passed), (Some(EpisodeEnd::GateCollision(0)), 0));
+    // Through the centre the margin changes nothing.
+    let (end, _, _) = fly_with_margin([-2.0, 0.0, 2.0], [5.0, 0.0, 0.0], 0.15);
+    assert_eq!(end, Some(EpisodeEnd::Finished));
+}
+
+#[test]
+fn a_margin_that_closes_the_gate_is_refused_by_name() {
+    for bad in [-0.1, 0.6, f32::NAN] {
+        let mut cfg = EnvConfig::for_track(straight_track());
+        cfg.collision_margin_m = bad;
+        let err = RaceVecEnv::new(cfg, 1, 0).expect_err("bad margin accepted");
+        assert!(
+            err.to_string().contains("collision_margin_m"),
+            "{bad}: {err}"
+        );
+    }
 }
 
 #[test]
