@@ -46,7 +46,7 @@ use serde::Serialize;
 use vision_racing::cli::Flags;
 use vision_racing::manifest::{command_line, git_revision, write_json};
 use vision_racing::models::{
-    shipped_student, shipped_student_path, student_from, training_exposure,
+    shipped_student, shipped_student_path, student_from, teacher_of, training_exposure,
 };
 use vision_racing::plot::{Panel, Series, line_panels};
 
@@ -57,6 +57,8 @@ struct TrackResults {
     /// What it saw in training of the tested disturbances
     /// (`vision_racing::models::training_exposure`).
     student_training: Option<String>,
+    /// The teacher checkpoint evaluated (the student's own, from its manifest).
+    teacher_path: Option<String>,
     teacher: Option<EvalReport>,
     student: Option<EvalReport>,
     disturbances: BTreeMap<String, EvalReport>,
@@ -230,17 +232,20 @@ fn main() -> Result<()> {
             c
         };
         let mut res = TrackResults::default();
-        let tpath = format!("models/teacher-{name}.safetensors");
-        let mut teacher = MlpActorCritic::load(&tpath).ok();
         let mut student = match &custom {
             Some(p) => Some(student_from(p)?.0),
             None => shipped_student(&track)?.map(|(s, _)| s),
         };
+        // Table I compares the student with the teacher it was distilled from.
+        let mut tpath = format!("models/teacher-{name}.safetensors");
         if student.is_some() {
             let p = custom.clone().unwrap_or(shipped_student_path(&track));
             res.student_training = Some(training_exposure(&p));
+            tpath = teacher_of(&p, &track);
             res.student_path = Some(p);
         }
+        let mut teacher = MlpActorCritic::load(&tpath).ok();
+        res.teacher_path = teacher.as_ref().map(|_| tpath.clone());
         if let Some(t) = teacher.as_mut() {
             res.teacher = Some(evaluate_with_renderer(t, &base, None)?);
             for &d in &drift {
@@ -303,7 +308,8 @@ fn main() -> Result<()> {
     )?;
     for (name, r) in &all {
         if let (Some(p), Some(t)) = (&r.student_path, &r.student_training) {
-            writeln!(md, "- {name}: `{p}`: {t}.")?;
+            let teacher = r.teacher_path.as_deref().unwrap_or("none");
+            writeln!(md, "- {name}: `{p}` (teacher `{teacher}`): {t}.")?;
         }
     }
     writeln!(md)?;

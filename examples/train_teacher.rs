@@ -1,6 +1,6 @@
 //! Train the state-based teacher with PPO on one track.
 //!
-//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--progress center-line|gate-distance] [--after-gate-prob 0.3] [--collision-margin 0.15] [--patience N] [--out path]`
+//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--progress center-line|gate-distance] [--after-gate-prob 0.3] [--collision-margin 0.15] [--init teacher.safetensors] [--patience N] [--out path]`
 //!
 //! Trains `policy_tcn::MlpActorCritic` (43 → 128 → 128 → 4, ReLU) with the
 //! progress + perception-aware reward (the paper's teacher; `--no-perception`
@@ -11,7 +11,8 @@
 //! teacher needs to learn what follows its stacked gates; `--collision-margin m`
 //! counts passing within `m` of a gate's frame as a collision, in training
 //! and in the checkpoint evaluation, so the teacher keeps that much room to
-//! spare, which a student imitating it under disturbances needs), starting
+//! spare, which a student imitating it under disturbances needs; `--init`
+//! fine-tunes a trained teacher instead of starting from scratch), starting
 //! half of the episodes spread along the track.
 //! Every `--eval-every` iterations (default 10) it runs the evaluation
 //! protocol (10 episodes, ±0.1 m start jitter) and keeps the best checkpoint
@@ -30,7 +31,7 @@ use std::time::Instant;
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use policy_tcn::{MlpActorCritic, MlpConfig};
 use ppo::{Control, Ppo, PpoConfig};
@@ -48,6 +49,8 @@ struct Manifest {
     git_revision: String,
     track: String,
     perception_reward: bool,
+    /// The teacher this one was fine-tuned from (`--init`).
+    init: Option<String>,
     env_steps: u64,
     best_at_env_steps: u64,
     wall_time_s: f64,
@@ -69,6 +72,7 @@ fn main() -> Result<()> {
         "progress",
         "after-gate-prob",
         "collision-margin",
+        "init",
         "out",
         "patience",
     ])?;
@@ -117,12 +121,27 @@ fn main() -> Result<()> {
     // Small initial thrust noise (σ = 0.15, ≈ 3.4 m/s²): hover sits near the
     // bottom of the thrust range, so wide noise clipped at −1 would bias
     // the mean thrust upward and the untrained policy would climb.
-    let model_cfg = MlpConfig {
-        init_action_bias: Some(hover.to_vec()),
-        init_log_std_per_dim: Some(vec![0.15f32.ln(), 0.3f32.ln(), 0.3f32.ln(), 0.3f32.ln()]),
-        ..Default::default()
+    let (model, model_cfg) = match flags.get("init") {
+        // Fine-tune a trained teacher (e.g. with a collision margin).
+        Some(p) => {
+            let m = MlpActorCritic::load(p).with_context(|| format!("--init {p}"))?;
+            let c = m.config().clone();
+            (m, c)
+        }
+        None => {
+            let c = MlpConfig {
+                init_action_bias: Some(hover.to_vec()),
+                init_log_std_per_dim: Some(vec![
+                    0.15f32.ln(),
+                    0.3f32.ln(),
+                    0.3f32.ln(),
+                    0.3f32.ln(),
+                ]),
+                ..Default::default()
+            };
+            (MlpActorCritic::new(c.clone())?, c)
+        }
     };
-    let model = MlpActorCritic::new(model_cfg.clone())?;
     let ppo_cfg = PpoConfig {
         rollout_steps: 64,
         minibatch: 2048,
@@ -190,6 +209,7 @@ fn main() -> Result<()> {
                     git_revision: git_revision(),
                     track: track.name.clone(),
                     perception_reward: perception,
+                    init: flags.get("init").map(String::from),
                     env_steps: log.env_steps,
                     best_at_env_steps: best_steps,
                     wall_time_s: t0.elapsed().as_secs_f64(),

@@ -47,6 +47,15 @@ pub fn student_from(path: &str) -> Result<(VisionStudent, String)> {
     Ok((VisionStudent::new(tcn, encoder)?, what))
 }
 
+/// The teacher the student at `path` was distilled from, as its manifest
+/// names it (`models/teacher-<track>.safetensors` when it says nothing).
+pub fn teacher_of(path: &str, track: &Track) -> String {
+    manifest_of(path)
+        .1
+        .and_then(|v| v["teacher"].as_str().map(String::from))
+        .unwrap_or_else(|| format!("models/teacher-{}.safetensors", track.name))
+}
+
 /// What the student at `path` saw in training of the disturbances the
 /// tables test, read from its manifest (`<path stem>-manifest.json`): the
 /// paper's disturbances are "not experienced during training", while
@@ -93,7 +102,8 @@ pub fn training_exposure(path: &str) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::training_exposure;
+    use super::{teacher_of, training_exposure};
+    use race_env::Track;
 
     fn with_manifest(name: &str, json: &str) -> String {
         let dir = std::env::temp_dir().join(format!("vr-exposure-{}", std::process::id()));
@@ -134,5 +144,18 @@ mod tests {
         );
         assert!(training_exposure(&fixed).contains("state noise seen"));
         assert!(training_exposure("/nonexistent/x.safetensors").contains("unknown"));
+    }
+
+    #[test]
+    fn the_manifest_names_the_students_teacher() {
+        let named = with_manifest("named", r#"{"teacher": "models/teacher-x.safetensors"}"#);
+        assert_eq!(
+            teacher_of(&named, &Track::splits()),
+            "models/teacher-x.safetensors"
+        );
+        assert_eq!(
+            teacher_of("/nonexistent/x.safetensors", &Track::splits()),
+            "models/teacher-splits.safetensors"
+        );
     }
 }
