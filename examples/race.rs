@@ -8,8 +8,9 @@
 //! rendered for every env at every control step, embedded, and the TCN acts
 //! on the history of embeddings and partial state (no position, no gates).
 //! When no student is shipped for the track it says so and flies the
-//! teacher. `--policy teacher` flies the state-based teacher
-//! (`models/teacher-<track>.safetensors`), `--policy baseline` the
+//! teacher. `--policy teacher` flies the state-based teacher the shipped
+//! student was distilled from (its manifest names it;
+//! `models/teacher-<track>.safetensors` without one), `--policy baseline` the
 //! non-learned gate-to-gate controller. Runs the paper's protocol (10
 //! episodes, ±0.1 m start jitter), prints the markdown table, writes
 //! `results/race-<track>.json`, `results/race-<track>.png` (top and side
@@ -25,7 +26,7 @@ use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Policy, Track, evaluate_with_renderer};
 use vision_racing::cli::Flags;
 use vision_racing::flight::{flight_gif, record_flight};
-use vision_racing::models::{shipped_student, shipped_student_path, training_exposure};
+use vision_racing::models::{shipped_student, shipped_student_path, teacher_of, training_exposure};
 use vision_racing::plot::report_outputs;
 
 fn main() -> Result<()> {
@@ -36,7 +37,7 @@ fn main() -> Result<()> {
     cfg.seed = flags.parse_or("seed", 0u64)?;
     cfg.record_trajectories = true;
     let which = flags.get("policy").unwrap_or("student");
-    let weights = format!("models/teacher-{}.safetensors", track.name);
+    let weights = teacher_of(&shipped_student_path(&track), &track);
     let baseline = || BaselinePolicy::new(&track, &cfg.env.airframe, Default::default());
     let teacher = || -> Result<Box<dyn Policy>> {
         if std::path::Path::new(&weights).exists() {

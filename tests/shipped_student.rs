@@ -3,6 +3,7 @@
 //! manifests name and race their tracks from the camera and partial state
 //! under the evaluation protocol (start jitter ±0.1 m, lavapipe rendering
 //! every control step) with a lap time within 3 % of their teacher's (the
+//! one their manifest names; the
 //! issue's target): circle in every one of 5 episodes, figure8 and Split-S
 //! in at least 9 of 10 (`race -- --track <t>` measured 10/10 on each).
 
@@ -27,8 +28,12 @@ fn check(track: Track, episodes: usize, min_successes: usize) {
         report.successes,
         report.failures
     );
-    let mut teacher = MlpActorCritic::load(format!("models/teacher-{}.safetensors", track.name))
-        .expect("shipped teacher");
+    // The teacher it was distilled from, as its manifest names it.
+    let tpath = vision_racing::models::teacher_of(
+        &vision_racing::models::shipped_student_path(&track),
+        &track,
+    );
+    let mut teacher = MlpActorCritic::load(&tpath).expect("the student's teacher");
     let t = evaluate(&mut teacher, &cfg).expect("teacher");
     let (s, t) = (
         report.lap_time_mean_s.expect("student lap"),
@@ -36,7 +41,7 @@ fn check(track: Track, episodes: usize, min_successes: usize) {
     );
     assert!(
         s < 1.03 * t,
-        "{}: student lap {s:.2} s vs teacher {t:.2} s",
+        "{}: student lap {s:.2} s vs teacher ({tpath}) {t:.2} s",
         track.name
     );
 }

@@ -1,5 +1,6 @@
 //! End to end: the teachers shipped in `models/` (trained by the
-//! `train_teacher` example) load, and race their tracks under the
+//! `train_teacher` example: `teacher-<track>` and the teacher the shipped
+//! student's manifest names, when another) load, and race their tracks under the
 //! evaluation protocol with every episode successful and a lap time at
 //! least 30 % below the baseline controller's, as their manifests claim.
 
@@ -7,19 +8,33 @@ use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Track, evaluate};
 
 fn check(track: Track) {
-    let path = format!(
-        "{}/models/teacher-{}.safetensors",
-        env!("CARGO_MANIFEST_DIR"),
-        track.name
+    let root = env!("CARGO_MANIFEST_DIR");
+    let shipped = format!("{root}/models/teacher-{}.safetensors", track.name);
+    let students = format!(
+        "{root}/{}",
+        vision_racing::models::teacher_of(
+            &format!(
+                "{root}/{}",
+                vision_racing::models::shipped_student_path(&track)
+            ),
+            &track
+        )
     );
-    let mut teacher = MlpActorCritic::load(&path).expect("shipped teacher loads");
+    check_one(&track, &shipped);
+    if students != shipped {
+        check_one(&track, &students);
+    }
+}
+
+fn check_one(track: &Track, path: &str) {
+    let mut teacher = MlpActorCritic::load(path).expect("shipped teacher loads");
     let mut cfg = EvalConfig::for_track(track.clone());
     cfg.episodes = 5;
     cfg.seed = 11;
     let report = evaluate(&mut teacher, &cfg).expect("evaluation runs");
-    assert_eq!(report.successes, 5, "{}: {:?}", track.name, report.failures);
+    assert_eq!(report.successes, 5, "{path}: {:?}", report.failures);
     let mut baseline =
-        BaselinePolicy::new(&track, &cfg.env.airframe, Default::default()).expect("baseline");
+        BaselinePolicy::new(track, &cfg.env.airframe, Default::default()).expect("baseline");
     let base = evaluate(&mut baseline, &cfg).expect("baseline evaluation");
     let (t, b) = (
         report.lap_time_mean_s.expect("lap time"),
@@ -27,8 +42,7 @@ fn check(track: Track) {
     );
     assert!(
         t < 0.7 * b,
-        "{}: teacher lap {t:.2} s is not 30 % below the baseline's {b:.2} s",
-        track.name
+        "{path}: teacher lap {t:.2} s is not 30 % below the baseline's {b:.2} s"
     );
 }
 
