@@ -1,6 +1,6 @@
 //! The main job: fly the shipped policy through the evaluation protocol.
 //!
-//! `cargo run --release --example race [-- --track circle|figure8|splits] [--policy student|teacher|baseline] [--episodes 10] [--seed 0] [--no-gif]`
+//! `cargo run --release --example race [-- --track circle|figure8|splits] [--policy student|teacher|baseline] [--weights path.safetensors] [--episodes 10] [--seed 0] [--no-gif]`
 //!
 //! By default flies the shipped vision student
 //! (`models/student-<track>.safetensors` with the frozen encoder its
@@ -11,7 +11,8 @@
 //! teacher. `--policy teacher` flies the state-based teacher the shipped
 //! student was distilled from (its manifest names it;
 //! `models/teacher-<track>.safetensors` without one), `--policy baseline` the
-//! non-learned gate-to-gate controller. Runs the paper's protocol (10
+//! non-learned gate-to-gate controller. `--weights` flies another student
+//! or teacher checkpoint than the shipped one. Runs the paper's protocol (10
 //! episodes, ±0.1 m start jitter), prints the markdown table, writes
 //! `results/race-<track>.json`, `results/race-<track>.png` (top and side
 //! views with the gates) and `results/race-<track>.gif` (one flight: the
@@ -20,29 +21,41 @@
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use gate_render::{RenderSettings, Renderer, RendererConfig};
 use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Policy, Track, evaluate_with_renderer};
 use vision_racing::cli::Flags;
 use vision_racing::flight::{flight_gif, record_flight};
-use vision_racing::models::{shipped_student, shipped_student_path, teacher_of, training_exposure};
+use vision_racing::models::{
+    shipped_student, shipped_student_path, student_from, teacher_of, training_exposure,
+};
 use vision_racing::plot::report_outputs;
 
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["track", "policy", "episodes", "seed", "no-gif"])?;
+    let flags = Flags::parse(&["track", "policy", "weights", "episodes", "seed", "no-gif"])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let mut cfg = EvalConfig::for_track(track.clone());
     cfg.episodes = flags.parse_or("episodes", 10usize)?;
     cfg.seed = flags.parse_or("seed", 0u64)?;
     cfg.record_trajectories = true;
     let which = flags.get("policy").unwrap_or("student");
-    let weights = teacher_of(&shipped_student_path(&track), &track);
+    let custom = flags.get("weights").map(String::from);
+    let student_path = match (which, &custom) {
+        ("student", Some(p)) => p.clone(),
+        _ => shipped_student_path(&track),
+    };
+    let weights = match (which, &custom) {
+        ("teacher", Some(p)) => p.clone(),
+        _ => teacher_of(&student_path, &track),
+    };
     let baseline = || BaselinePolicy::new(&track, &cfg.env.airframe, Default::default());
     let teacher = || -> Result<Box<dyn Policy>> {
-        if std::path::Path::new(&weights).exists() {
+        if custom.is_some() || std::path::Path::new(&weights).exists() {
             println!("policy: teacher from {weights}");
-            Ok(Box::new(MlpActorCritic::load(&weights)?))
+            Ok(Box::new(
+                MlpActorCritic::load(&weights).with_context(|| format!("loading {weights}"))?,
+            ))
         } else {
             println!(
                 "no trained teacher shipped for `{}` ({weights} missing): flying the baseline controller",
@@ -52,13 +65,13 @@ fn main() -> Result<()> {
         }
     };
     let mut policy: Box<dyn Policy> = match which {
-        "student" => match shipped_student(&track)? {
+        "student" => match match &custom {
+            Some(p) => Some(student_from(p)?),
+            None => shipped_student(&track)?,
+        } {
             Some((s, what)) => {
                 println!("policy: {what}");
-                println!(
-                    "trained with: {}",
-                    training_exposure(&shipped_student_path(&track))
-                );
+                println!("trained with: {}", training_exposure(&student_path));
                 Box::new(s)
             }
             None => {

@@ -334,6 +334,26 @@ fn main() -> Result<()> {
     }
     writeln!(
         md,
+        "\nClosest gate pass, clean runs (m to spare between the 0.15 m drone and the opening's edge; smallest over the episodes / mean of each episode's closest):\n"
+    )?;
+    let pass = |r: Option<&EvalReport>| match r {
+        Some(EvalReport {
+            min_gate_clearance_m: Some(a),
+            mean_min_gate_clearance_m: Some(b),
+            ..
+        }) => format!("{a:.2} / {b:.2}"),
+        _ => "–".into(),
+    };
+    for (name, r) in &all {
+        writeln!(
+            md,
+            "- {name}: teacher {}, student {}",
+            pass(r.teacher.as_ref()),
+            pass(r.student.as_ref())
+        )?;
+    }
+    writeln!(
+        md,
         "\n## Table II: student success rate under visual disturbances\n"
     )?;
     write!(md, "| track |")?;

@@ -294,6 +294,15 @@ pub fn report_outputs(
             f.episode, f.reason, f.gate_index, f.time_s
         );
     }
+    if let (Some(min), Some(mean)) = (
+        report.min_gate_clearance_m,
+        report.mean_min_gate_clearance_m,
+    ) {
+        println!(
+            "closest gate pass: {:.2} m to spare (episodes' closest passes average {:.2} m)",
+            min, mean
+        );
+    }
     let title = format!("{} on {}", report.policy, track.name);
     trajectories_png(
         png,

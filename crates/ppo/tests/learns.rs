@@ -72,6 +72,7 @@ impl VecEnv for PointMass {
                     lap_times_s: vec![],
                     gate_in_view_fraction: 0.0,
                     final_position_m: [self.x[i], 0.0, 0.0],
+                    min_gate_clearance_m: None,
                 });
                 self.x[i] = 0.0;
                 self.v[i] = 0.0;

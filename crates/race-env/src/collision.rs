@@ -38,19 +38,37 @@ pub enum Crossing {
     Missed,
 }
 
+/// Where the segment `a → b` crosses the gate's plane, in the gate frame,
+/// and whether it goes forward (along the traversal axis); `None` when it
+/// does not cross it.
+fn plane_hit(gate: &GateSpec, a: Vec3, b: Vec3) -> Option<(Vec3, bool)> {
+    let la = gate.pose.inverse_transform_point(a);
+    let lb = gate.pose.inverse_transform_point(b);
+    if (la.x < 0.0) == (lb.x < 0.0) || la.x == lb.x {
+        return None;
+    }
+    let t = la.x / (la.x - lb.x);
+    Some((la + (lb - la) * t, lb.x > la.x))
+}
+
+/// How much room a sphere of radius `radius` flying `a → b` through the
+/// gate's plane leaves to the opening's nearest edge at the crossing point
+/// (m; negative: it overlaps the frame there), `None` when the segment does
+/// not cross the plane. The closest-pass metric of
+/// [`crate::EpisodeStats::min_gate_clearance_m`].
+pub fn pass_clearance_m(gate: &GateSpec, a: Vec3, b: Vec3, radius: f32) -> Option<f32> {
+    plane_hit(gate, a, b)
+        .map(|(hit, _)| 0.5 * gate.opening_m - hit.y.abs().max(hit.z.abs()) - radius)
+}
+
 /// Classifies the segment `a → b` against the gate's plane (`x = 0` in the
 /// gate frame). Crossings farther than `miss_margin_m` outside the frame are
 /// ignored (`None`), so the gate's plane does not cut the whole room.
 pub fn crossing(gate: &GateSpec, a: Vec3, b: Vec3, miss_margin_m: f32) -> Crossing {
-    let la = gate.pose.inverse_transform_point(a);
-    let lb = gate.pose.inverse_transform_point(b);
-    if (la.x < 0.0) == (lb.x < 0.0) || la.x == lb.x {
+    let Some((hit, forward)) = plane_hit(gate, a, b) else {
         return Crossing::None;
-    }
-    let t = la.x / (la.x - lb.x);
-    let hit = la + (lb - la) * t;
+    };
     let half = 0.5 * gate.opening_m;
-    let forward = lb.x > la.x;
     if hit.y.abs() <= half && hit.z.abs() <= half {
         if forward {
             Crossing::Passed

@@ -53,7 +53,7 @@ use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::collision::{Crossing, crossing, touches_frame};
+use crate::collision::{Crossing, crossing, pass_clearance_m, touches_frame};
 use crate::error::{RaceError, Result};
 use crate::track::{DRONE_RADIUS_M, Track};
 
@@ -464,6 +464,11 @@ pub struct EpisodeStats {
     pub gate_in_view_fraction: f32,
     /// Where the drone was when the episode ended (m).
     pub final_position_m: [f32; 3],
+    /// The closest pass: over the gates passed, the smallest room left
+    /// between the drone (radius 0.15 m) and the opening's nearest edge
+    /// where it crossed the gate's plane (m); `None` before the first gate.
+    #[serde(default)]
+    pub min_gate_clearance_m: Option<f32>,
 }
 
 /// Buffers that [`VecEnv::step`] writes, preallocated by
@@ -536,6 +541,8 @@ struct Env {
     terms: RewardTerms,
     in_view_steps: u32,
     lap_times: Vec<f64>,
+    /// Smallest clearance of the gates passed so far (m).
+    min_clearance: f32,
 }
 
 /// Shared, immutable data of all envs.
@@ -675,6 +682,7 @@ impl Shared {
         e.terms = RewardTerms::default();
         e.in_view_steps = 0;
         e.lap_times.clear();
+        e.min_clearance = f32::INFINITY;
     }
 
     fn step_env(&self, e: &mut Env, action: &[f32]) -> StepResult {
@@ -701,6 +709,9 @@ impl Shared {
             let target = e.passed % n;
             match crossing(&self.gates[target], p0, p1, cfg.miss_margin_m) {
                 Crossing::Passed => {
+                    if let Some(c) = pass_clearance_m(&self.gates[target], p0, p1, DRONE_RADIUS_M) {
+                        e.min_clearance = e.min_clearance.min(c);
+                    }
                     e.passed += 1;
                     terms.gate = cfg.reward.gate;
                     if e.passed.is_multiple_of(n) {
@@ -835,6 +846,7 @@ impl Shared {
             lap_times_s: e.lap_times.clone(),
             gate_in_view_fraction: e.in_view_steps as f32 / e.steps.max(1) as f32,
             final_position_m: e.quad.pos_world.as_vec3().to_array(),
+            min_gate_clearance_m: e.min_clearance.is_finite().then_some(e.min_clearance),
         }
     }
 }
@@ -886,6 +898,7 @@ impl RaceVecEnv {
                     terms: RewardTerms::default(),
                     in_view_steps: 0,
                     lap_times: Vec::new(),
+                    min_clearance: f32::INFINITY,
                 };
                 shared.reset_env(&mut e);
                 e

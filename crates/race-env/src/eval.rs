@@ -118,6 +118,14 @@ pub struct EvalReport {
     pub disturbances: DisturbanceReport,
     /// Mean fraction of steps with the target gate's centre in the image.
     pub gate_in_view_fraction: f64,
+    /// The closest gate pass of the evaluation: the smallest
+    /// [`crate::EpisodeStats::min_gate_clearance_m`] over the episodes (m).
+    #[serde(default)]
+    pub min_gate_clearance_m: Option<f64>,
+    /// The episodes' closest passes, averaged over the episodes that passed
+    /// a gate (m).
+    #[serde(default)]
+    pub mean_min_gate_clearance_m: Option<f64>,
     /// Positions of each episode (when recorded).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub trajectories: Vec<Vec<[f32; 3]>>,
@@ -279,6 +287,14 @@ pub fn evaluate_with_renderer(
     let mut lap_times = Vec::new();
     let mut failures = Vec::new();
     let mut in_view = 0.0;
+    let closest: Vec<f64> = ends
+        .iter()
+        .flatten()
+        .filter_map(|s| s.min_gate_clearance_m.map(f64::from))
+        .collect();
+    let min_gate_clearance_m = closest.iter().copied().reduce(f64::min);
+    let mean_min_gate_clearance_m =
+        (!closest.is_empty()).then(|| closest.iter().sum::<f64>() / closest.len() as f64);
     for (i, e) in ends.iter().enumerate() {
         let Some(s) = e else { continue };
         in_view += s.gate_in_view_fraction as f64 / n as f64;
@@ -321,6 +337,8 @@ pub fn evaluate_with_renderer(
             position_drift_m_s: cfg.env.disturbances.position_drift_m_s,
         },
         gate_in_view_fraction: in_view,
+        min_gate_clearance_m,
+        mean_min_gate_clearance_m,
         trajectories,
     })
 }

@@ -92,6 +92,31 @@ fn a_collision_margin_turns_a_close_pass_into_a_crash() {
 }
 
 #[test]
+fn the_closest_pass_is_measured_from_the_opening_edge() {
+    // A straight flight 0.3 m off-centre through both gates: 0.75 − 0.3 −
+    // 0.15 = 0.3 m to spare at each.
+    let mut cfg = EnvConfig::for_track(straight_track());
+    cfg.init.jitter_m = 0.0;
+    cfg.airframe.drag_n_s_m = [0.0; 3];
+    let mut env = RaceVecEnv::new(cfg, 1, 0).expect("env");
+    let mut st = env.model().hover_state(DVec3::new(-2.0, 0.3, 2.0), 0.0);
+    st.vel_world = DVec3::new(5.0, 0.0, 0.0);
+    env.set_state(0, st).expect("state");
+    let hover = env.action_mapping().to_action(9.81, [0.0; 3]);
+    let mut out = StepBuffers::new(1, env.obs_dim());
+    for _ in 0..150 {
+        env.step(&hover, &mut out).expect("step");
+        if let Some(e) = out.episodes.first() {
+            assert_eq!(e.end, EpisodeEnd::Finished);
+            let c = e.min_gate_clearance_m.expect("gates passed");
+            assert!((c - 0.3).abs() < 1e-3, "clearance {c}");
+            return;
+        }
+    }
+    panic!("the flight did not finish");
+}
+
+#[test]
 fn a_margin_that_closes_the_gate_is_refused_by_name() {
     for bad in [-0.1, 0.6, f32::NAN] {
         let mut cfg = EnvConfig::for_track(straight_track());
