@@ -20,12 +20,14 @@
 //! I–III, Flightmare). A track without a shipped student gets "no student"
 //! cells; nothing of ours is filled in by hand. The embedding-alignment figure comes from
 //! `encoder_report`. The full run renders every step of every episode of
-//! the student (about 10 × 20 evaluations per track): 210 s here for the
-//! three tracks with their students on the idle machine (students that
-//! survive more disturbed episodes fly longer; 157 s with the previous
-//! Split-S student while one training shared the two cores); 42–95 s for
-//! one track with `--student`. The tables' header names each student and
-//! what of the tested disturbances it saw in training.
+//! the student (about 10 × 20 evaluations per track): 163 s here for the
+//! three tracks with their students on the idle machine (210 s with the
+//! previous students; how long depends on how long they survive the
+//! disturbed episodes); 42–185 s for one track with `--student`. The
+//! tables' header names each student, its teacher (the one its manifest
+//! names, which Table I and the drift figure fly) and what of the tested
+//! disturbances it saw in training, and Table I is followed by the
+//! closest gate passes.
 //!
 //! `--student PATH` (with a single `--tracks` entry) evaluates that
 //! checkpoint in place of the shipped student and writes
