@@ -154,7 +154,10 @@ fn main() -> Result<()> {
     eval_cfg.env.collision_margin_m = env_cfg.collision_margin_m;
     eval_cfg.seed = seed + 1000;
     let mut baseline = BaselinePolicy::new(&track, &eval_cfg.env.airframe, Default::default())?;
-    let baseline_lap = evaluate(&mut baseline, &eval_cfg)?.lap_time_mean_s;
+    // The baseline's lap without the margin (it flies close to the frames).
+    let mut base_cfg = eval_cfg.clone();
+    base_cfg.env.collision_margin_m = 0.0;
+    let baseline_lap = evaluate(&mut baseline, &base_cfg)?.lap_time_mean_s;
     println!(
         "track {}: baseline lap {:?} s; training {steps} steps on {n_envs} envs (perception reward {perception})",
         track.name, baseline_lap
