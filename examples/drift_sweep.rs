@@ -57,7 +57,7 @@ fn main() -> Result<()> {
     if let Some(bad) = levels.iter().find(|l| !(l.is_finite() && **l >= 0.0)) {
         anyhow::bail!("--levels: drift rates must be finite and >= 0, got {bad}");
     }
-    let weights = format!("models/teacher-{}.safetensors", track.name);
+    let weights = vision_racing::models::shipped_teacher_path(&track);
     let mut teacher = MlpActorCritic::load(&weights)
         .with_context(|| format!("no shipped teacher for `{}` ({weights})", track.name))?;
     println!("| drift (m/s) | success | lap time (s) |\n|---|---|---|");

@@ -64,11 +64,13 @@ fn main() -> Result<()> {
             Ok(Box::new(baseline()?))
         }
     };
+    // `--weights`, else the shipped student (`None`: none shipped).
+    let student = || match &custom {
+        Some(p) => student_from(p).map(Some),
+        None => shipped_student(&track),
+    };
     let mut policy: Box<dyn Policy> = match which {
-        "student" => match match &custom {
-            Some(p) => Some(student_from(p)?),
-            None => shipped_student(&track)?,
-        } {
+        "student" => match student()? {
             Some((s, what)) => {
                 println!("policy: {what}");
                 println!("trained with: {}", training_exposure(&student_path));

@@ -238,14 +238,14 @@ fn main() -> Result<()> {
             Some(p) => Some(student_from(p)?.0),
             None => shipped_student(&track)?.map(|(s, _)| s),
         };
-        // Table I compares the student with the teacher it was distilled from.
-        let mut tpath = format!("models/teacher-{name}.safetensors");
+        let student_path = custom.clone().unwrap_or(shipped_student_path(&track));
         if student.is_some() {
-            let p = custom.clone().unwrap_or(shipped_student_path(&track));
-            res.student_training = Some(training_exposure(&p));
-            tpath = teacher_of(&p, &track);
-            res.student_path = Some(p);
+            res.student_training = Some(training_exposure(&student_path));
+            res.student_path = Some(student_path.clone());
         }
+        // Table I compares the student with the teacher it was distilled
+        // from (the default teacher when there is no student manifest).
+        let tpath = teacher_of(&student_path, &track);
         let mut teacher = MlpActorCritic::load(&tpath).ok();
         res.teacher_path = teacher.as_ref().map(|_| tpath.clone());
         if let Some(t) = teacher.as_mut() {

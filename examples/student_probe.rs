@@ -228,7 +228,7 @@ fn main() -> Result<()> {
         .get("encoder")
         .unwrap_or("models/encoder.safetensors")
         .to_string();
-    let teacher_path = format!("models/teacher-{}.safetensors", track.name);
+    let teacher_path = vision_racing::models::shipped_teacher_path(&track);
     let teacher = MlpActorCritic::load(&teacher_path)
         .with_context(|| format!("no teacher {teacher_path}; train it with train_teacher"))?;
     let encoder = Encoder::load(&enc_path).with_context(|| format!("loading {enc_path}"))?;

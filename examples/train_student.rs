@@ -156,7 +156,7 @@ fn main() -> Result<()> {
         .get("encoder")
         .unwrap_or("models/encoder.safetensors")
         .to_string();
-    let default_teacher = format!("models/teacher-{}.safetensors", track.name);
+    let default_teacher = vision_racing::models::shipped_teacher_path(&track);
     let teacher_path = flags.get("teacher").unwrap_or(&default_teacher).to_string();
     // The shipped students see half their rollout episodes through the
     // encoder's training augmentations; `--augment 0` is the ablation.

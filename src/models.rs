@@ -23,6 +23,12 @@ pub fn shipped_student_path(track: &Track) -> String {
     format!("models/student-{}.safetensors", track.name)
 }
 
+/// Where the teacher of `track` trained by `train_teacher` with its
+/// defaults lives: `models/teacher-<track>.safetensors`.
+pub fn shipped_teacher_path(track: &Track) -> String {
+    format!("models/teacher-{}.safetensors", track.name)
+}
+
 /// The manifest beside the checkpoint at `path` (`<path stem>-manifest.json`)
 /// and its parsed JSON, `None` when it is missing or unreadable.
 fn manifest_of(path: &str) -> (String, Option<serde_json::Value>) {
@@ -53,7 +59,7 @@ pub fn teacher_of(path: &str, track: &Track) -> String {
     manifest_of(path)
         .1
         .and_then(|v| v["teacher"].as_str().map(String::from))
-        .unwrap_or_else(|| format!("models/teacher-{}.safetensors", track.name))
+        .unwrap_or_else(|| shipped_teacher_path(track))
 }
 
 /// What the student at `path` saw in training of the disturbances the

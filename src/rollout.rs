@@ -40,7 +40,7 @@ impl PoseSampler {
         along_track_prob: f32,
         noise_levels: &[f32],
     ) -> Result<Self> {
-        let path = format!("models/teacher-{}.safetensors", track.name);
+        let path = crate::models::shipped_teacher_path(track);
         let teacher = MlpActorCritic::load(&path).ok();
         let source = if teacher.is_some() {
             format!("teacher {path}")

@@ -8,21 +8,13 @@ use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Track, evaluate};
 
 fn check(track: Track) {
+    use vision_racing::models::{shipped_student_path, shipped_teacher_path, teacher_of};
     let root = env!("CARGO_MANIFEST_DIR");
-    let shipped = format!("{root}/models/teacher-{}.safetensors", track.name);
-    let students = format!(
-        "{root}/{}",
-        vision_racing::models::teacher_of(
-            &format!(
-                "{root}/{}",
-                vision_racing::models::shipped_student_path(&track)
-            ),
-            &track
-        )
-    );
-    check_one(&track, &shipped);
+    let shipped = shipped_teacher_path(&track);
+    let students = teacher_of(&format!("{root}/{}", shipped_student_path(&track)), &track);
+    check_one(&track, &format!("{root}/{shipped}"));
     if students != shipped {
-        check_one(&track, &students);
+        check_one(&track, &format!("{root}/{students}"));
     }
 }
 
