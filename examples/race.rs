@@ -1,6 +1,6 @@
 //! The main job: fly the shipped policy through the evaluation protocol.
 //!
-//! `cargo run --release --example race [-- --track circle|figure8|splits] [--policy student|teacher|baseline] [--weights path.safetensors] [--episodes 10] [--seed 0] [--no-gif]`
+//! `cargo run --release --example race [-- --track circle|figure8|splits] [--policy student|teacher|baseline] [--weights path.safetensors] [--episodes 10] [--seed 0] [--brightness 1] [--hue 0] [--blue-boxes 0] [--random-objects 0] [--distractor-seed 0] [--state-noise 0] [--drift 0] [--no-gif]`
 //!
 //! By default flies the shipped vision student
 //! (`models/student-<track>.safetensors` with the frozen encoder its
@@ -17,12 +17,23 @@
 //! `results/race-<track>.json`, `results/race-<track>.png` (top and side
 //! views with the gates) and `results/race-<track>.gif` (one flight: the
 //! first-person camera beside a top view). A few seconds after the build.
+//!
+//! The disturbances of the paper's Tables II and III and of its drift
+//! figure are settings of the same run: `--brightness B` scales and
+//! `--hue H` shifts the images (`gate_render::RenderSettings`),
+//! `--blue-boxes N` / `--random-objects N` add distractors placed with
+//! `--distractor-seed` (`gate_render::DistractorConfig`; `reproduce` uses
+//! seed 0), `--state-noise S` adds Gaussian noise of std S to the sensed
+//! state and `--drift D` lets the teacher's position drift at D m/s
+//! (`race_env::Disturbances`). The GIF shows the first episode under the
+//! same disturbances: e.g. `race -- --track splits --blue-boxes 60` shows
+//! what the student sees in the hardest cell of Table II.
 
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
 
 use anyhow::{Context, Result, bail};
-use gate_render::{RenderSettings, Renderer, RendererConfig};
+use gate_render::{Renderer, RendererConfig};
 use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Policy, Track, evaluate_with_renderer};
 use vision_racing::cli::Flags;
@@ -33,11 +44,32 @@ use vision_racing::models::{
 use vision_racing::plot::report_outputs;
 
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["track", "policy", "weights", "episodes", "seed", "no-gif"])?;
+    let flags = Flags::parse(&[
+        "track",
+        "policy",
+        "weights",
+        "episodes",
+        "seed",
+        "brightness",
+        "hue",
+        "blue-boxes",
+        "random-objects",
+        "distractor-seed",
+        "state-noise",
+        "drift",
+        "no-gif",
+    ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let mut cfg = EvalConfig::for_track(track.clone());
     cfg.episodes = flags.parse_or("episodes", 10usize)?;
     cfg.seed = flags.parse_or("seed", 0u64)?;
+    cfg.render.brightness = flags.parse_or("brightness", 1.0f32)?;
+    cfg.render.hue_shift = flags.parse_or("hue", 0.0f32)?;
+    cfg.distractors.blue_boxes = flags.parse_or("blue-boxes", 0usize)?;
+    cfg.distractors.random_objects = flags.parse_or("random-objects", 0usize)?;
+    cfg.distractors.seed = flags.parse_or("distractor-seed", 0u64)?;
+    cfg.env.disturbances.state_noise_std = flags.parse_or("state-noise", 0.0f32)?;
+    cfg.env.disturbances.position_drift_m_s = flags.parse_or("drift", 0.0f32)?;
     cfg.record_trajectories = true;
     let which = flags.get("policy").unwrap_or("student");
     let custom = flags.get("weights").map(String::from);
@@ -98,14 +130,7 @@ fn main() -> Result<()> {
     )?;
     if !flags.has("no-gif") {
         let steps = (cfg.env.max_episode_s.min(20.0) / cfg.env.dt_s) as usize;
-        let flight = record_flight(
-            policy.as_mut(),
-            &cfg.env,
-            &mut renderer,
-            &RenderSettings::default(),
-            cfg.seed,
-            steps,
-        )?;
+        let flight = record_flight(policy.as_mut(), &cfg, &mut renderer, steps)?;
         let gif = format!("results/race-{}.gif", track.name);
         flight_gif(&gif, &track, &flight, 3, cfg.env.dt_s)?;
         println!(

@@ -2,10 +2,10 @@
 //! animated GIF (first-person view beside a top view).
 
 use anyhow::{Result, anyhow};
-use gate_render::{ImageBatch, RenderSettings, Renderer};
+use gate_render::{ImageBatch, Renderer};
 use plotters::prelude::*;
 use race_env::{
-    ACTION_DIM, EnvConfig, Policy, PolicyInput, Privileged, RaceVecEnv, STUDENT_STATE_DIM,
+    ACTION_DIM, EvalConfig, Policy, PolicyInput, Privileged, RaceVecEnv, STUDENT_STATE_DIM,
     TEACHER_OBS_DIM, Track,
 };
 
@@ -22,21 +22,21 @@ pub struct Flight {
     pub end: String,
 }
 
-/// Flies one episode of `policy` from the (jittered) start with the camera
-/// rendered every step, up to `max_steps`.
+/// Flies one episode of `policy` under the protocol `eval` (its env,
+/// seed, image disturbances and distractors; one episode whatever
+/// `eval.episodes`) from the (jittered) start with the camera rendered
+/// every step, up to `max_steps`.
 pub fn record_flight(
     policy: &mut dyn Policy,
-    env_cfg: &EnvConfig,
+    eval: &EvalConfig,
     renderer: &mut Renderer,
-    settings: &RenderSettings,
-    seed: u64,
     max_steps: usize,
 ) -> Result<Flight> {
-    let mut cfg = env_cfg.clone();
+    let mut cfg = eval.env.clone();
     cfg.init.along_track_prob = 0.0;
     cfg.init.after_gate_prob = 0.0;
-    let mut env = RaceVecEnv::new(cfg.clone(), 1, seed)?;
-    renderer.set_scene(&cfg.track.scene())?;
+    let mut env = RaceVecEnv::new(cfg.clone(), 1, eval.seed)?;
+    renderer.set_scene(&cfg.track.scene().with_distractors(&eval.distractors))?;
     policy.reset(0);
     let mut teacher = vec![0.0; TEACHER_OBS_DIM];
     let mut student = vec![0.0; STUDENT_STATE_DIM];
@@ -50,7 +50,7 @@ pub fn record_flight(
     for _ in 0..max_steps {
         env.write_teacher_obs(&mut teacher)?;
         env.write_student_state(&mut student)?;
-        renderer.render_into(&env.body_poses(), settings, &mut images)?;
+        renderer.render_into(&env.body_poses(), &eval.render, &mut images)?;
         flight.frames.push(images.view(0).to_vec());
         flight
             .positions
