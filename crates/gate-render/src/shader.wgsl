@@ -121,17 +121,26 @@ fn hsv_to_rgb(hsv: vec3<f32>) -> vec3<f32> {
     return rgb + vec3<f32>(m);
 }
 
-@fragment
-fn fs_main(in: VsOut) -> @location(0) vec4<f32> {
+// Lit, textured colour, before the image disturbances.
+fn shade(in: VsOut) -> vec3<f32> {
     let n = normalize(in.normal);
     let lambert = max(dot(n, globals.light.xyz), 0.0);
     let light = globals.light.w + globals.params.z * lambert;
-    var c = clamp(in.color * texture(in.material, in.world, n) * light, vec3<f32>(0.0), vec3<f32>(1.0));
-    if globals.params.y != 0.0 {
-        var hsv = rgb_to_hsv(c);
-        hsv.x = hsv.x + globals.params.y;
-        c = hsv_to_rgb(hsv);
-    }
-    c = clamp(c * globals.params.x, vec3<f32>(0.0), vec3<f32>(1.0));
+    return clamp(in.color * texture(in.material, in.world, n) * light, vec3<f32>(0.0), vec3<f32>(1.0));
+}
+
+// Without a hue shift (the renderer picks this pipeline when it is 0).
+@fragment
+fn fs_main(in: VsOut) -> @location(0) vec4<f32> {
+    let c = clamp(shade(in) * globals.params.x, vec3<f32>(0.0), vec3<f32>(1.0));
+    return vec4<f32>(c, 1.0);
+}
+
+// With a hue shift of `globals.params.y`, then the brightness.
+@fragment
+fn fs_hue(in: VsOut) -> @location(0) vec4<f32> {
+    var hsv = rgb_to_hsv(shade(in));
+    hsv.x = hsv.x + globals.params.y;
+    let c = clamp(hsv_to_rgb(hsv) * globals.params.x, vec3<f32>(0.0), vec3<f32>(1.0));
     return vec4<f32>(c, 1.0);
 }
