@@ -1,6 +1,6 @@
 //! Regenerate the paper's tables for our system.
 //!
-//! `cargo run --release --example reproduce [-- --quick] [--tracks circle,figure8,splits] [--student models/student-circle-x.safetensors]`
+//! `cargo run --release --example reproduce [-- --quick] [--tracks circle,figure8,splits] [--student models/student-circle-x.safetensors] [--placements 1]`
 //!
 //! With the shipped weights (`models/teacher-<track>`, `models/student-<track>`
 //! and the encoder its manifest names) it runs the evaluation protocol (10
@@ -33,6 +33,13 @@
 //! checkpoint in place of the shipped student and writes
 //! `results/tables-<checkpoint name>.md|json` and its drift PNG instead,
 //! leaving the shipped tables alone.
+//!
+//! Table II places its distractors once (seed `--seed`, 0). With
+//! `--placements N` (N > 1) each distractor cell is also flown at the
+//! placements `seed..seed + N` and a further table gives the success rate
+//! pooled over them, with the worst and best placement: with 60 blue
+//! boxes the rate depends strongly on where they land. Each placement
+//! costs another four evaluations per track.
 
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
@@ -67,6 +74,9 @@ struct TrackResults {
     state_noise: BTreeMap<String, EvalReport>,
     drift_teacher: Vec<(f32, f64)>,
     drift_student: Vec<(f32, f64)>,
+    /// Per distractor cell, the success rate at each placement
+    /// (`--placements`; empty with one).
+    placements: BTreeMap<String, Vec<(u64, f64)>>,
 }
 
 /// The paper's student success rates, Table II, in the order of the
@@ -116,7 +126,9 @@ fn lap(r: &EvalReport) -> String {
 }
 
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["quick", "tracks", "seed", "student"])?;
+    let flags = Flags::parse(&["quick", "tracks", "seed", "student", "placements"])?;
+    let placements: u64 = flags.parse_or("placements", 1)?;
+    anyhow::ensure!(placements >= 1, "--placements must be at least 1");
     let quick = flags.has("quick");
     let seed: u64 = flags.parse_or("seed", 0)?;
     let episodes = if quick { 3 } else { 10 };
@@ -265,10 +277,18 @@ fn main() -> Result<()> {
                 let mut c = base.clone();
                 c.render = *render;
                 c.distractors = *distractors;
-                res.disturbances.insert(
-                    label.to_string(),
-                    evaluate_with_renderer(p, &c, Some(&mut renderer))?,
-                );
+                let r = evaluate_with_renderer(p, &c, Some(&mut renderer))?;
+                let has_distractors = distractors.blue_boxes + distractors.random_objects > 0;
+                if has_distractors && placements > 1 {
+                    let mut rates = vec![(seed, r.success_rate)];
+                    for k in seed + 1..seed + placements {
+                        c.distractors.seed = k;
+                        let rk = evaluate_with_renderer(p, &c, Some(&mut renderer))?;
+                        rates.push((k, rk.success_rate));
+                    }
+                    res.placements.insert(label.to_string(), rates);
+                }
+                res.disturbances.insert(label.to_string(), r);
             }
             for &sd in &noise {
                 let mut c = base.clone();
@@ -377,6 +397,38 @@ fn main() -> Result<()> {
             write!(md, "| {name} (paper) |")?;
             for v in p.iter().take(disturbances.len()) {
                 write!(md, " {v:.1} |")?;
+            }
+            writeln!(md)?;
+        }
+    }
+    if placements > 1 {
+        writeln!(
+            md,
+            "\nTable II's distractor cells over {placements} placements (seeds {seed}–{}): success rate pooled over them (worst / best placement)\n",
+            seed + placements - 1
+        )?;
+        let labels: Vec<&str> = disturbances
+            .iter()
+            .filter(|(_, _, d)| d.blue_boxes + d.random_objects > 0)
+            .map(|(l, _, _)| *l)
+            .collect();
+        write!(md, "| track |")?;
+        for l in &labels {
+            write!(md, " {l} |")?;
+        }
+        writeln!(md, "\n|---|{}", "---|".repeat(labels.len()))?;
+        for (name, r) in &all {
+            write!(md, "| {name} |")?;
+            for l in &labels {
+                match r.placements.get(*l) {
+                    Some(v) if !v.is_empty() => {
+                        let mean = v.iter().map(|x| x.1).sum::<f64>() / v.len() as f64;
+                        let lo = v.iter().map(|x| x.1).fold(f64::INFINITY, f64::min);
+                        let hi = v.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
+                        write!(md, " {mean:.2} ({lo:.1} / {hi:.1}) |")?;
+                    }
+                    _ => write!(md, " no student |")?,
+                }
             }
             writeln!(md)?;
         }
