@@ -119,6 +119,17 @@ fn cell(r: &EvalReport) -> String {
     format!("{:.1}", r.successes as f64 / r.episodes as f64)
 }
 
+/// A markdown table's header: a `track` column, then `columns`.
+fn table_header(md: &mut String, columns: impl IntoIterator<Item = String>) -> std::fmt::Result {
+    write!(md, "| track |")?;
+    let mut n = 0;
+    for c in columns {
+        write!(md, " {c} |")?;
+        n += 1;
+    }
+    writeln!(md, "\n|---|{}", "---|".repeat(n))
+}
+
 fn lap(r: &EvalReport) -> String {
     r.lap_time_mean_s.map_or("–".into(), |l| {
         format!("{l:.2} ± {:.2}", r.lap_time_std_s.unwrap_or(0.0))
@@ -378,11 +389,7 @@ fn main() -> Result<()> {
         md,
         "\n## Table II: student success rate under visual disturbances\n"
     )?;
-    write!(md, "| track |")?;
-    for (l, _, _) in &disturbances {
-        write!(md, " {l} |")?;
-    }
-    writeln!(md, "\n|---|{}", "---|".repeat(disturbances.len()))?;
+    table_header(&mut md, disturbances.iter().map(|(l, _, _)| l.to_string()))?;
     for (name, r) in &all {
         write!(md, "| {name} |")?;
         for (l, _, _) in &disturbances {
@@ -412,11 +419,7 @@ fn main() -> Result<()> {
             .filter(|(_, _, d)| d.blue_boxes + d.random_objects > 0)
             .map(|(l, _, _)| *l)
             .collect();
-        write!(md, "| track |")?;
-        for l in &labels {
-            write!(md, " {l} |")?;
-        }
-        writeln!(md, "\n|---|{}", "---|".repeat(labels.len()))?;
+        table_header(&mut md, labels.iter().map(|l| l.to_string()))?;
         for (name, r) in &all {
             write!(md, "| {name} |")?;
             for l in &labels {
@@ -437,11 +440,7 @@ fn main() -> Result<()> {
         md,
         "\n## Table III: student success rate with state noise (std per component)\n"
     )?;
-    write!(md, "| track |")?;
-    for sd in &noise {
-        write!(md, " {sd:.2} |")?;
-    }
-    writeln!(md, "\n|---|{}", "---|".repeat(noise.len()))?;
+    table_header(&mut md, noise.iter().map(|sd| format!("{sd:.2}")))?;
     for (name, r) in &all {
         write!(md, "| {name} |")?;
         for sd in &noise {
