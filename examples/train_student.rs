@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr 1e-3] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--scene-prob 0.5] [--noise-prob 0.5] [--noise-max 0.25] [--select robust] [--cutout-prob 0.5] [--max-cutouts 3] [--max-cutout-px 20] [--cutout-period 0] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr 1e-3] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--scene-prob 0.5] [--blue-box-prob 0.5] [--min-blue-boxes 1] [--noise-prob 0.5] [--noise-max 0.25] [--select robust] [--cutout-prob 0.5] [--max-cutouts 3] [--max-cutout-px 20] [--cutout-period 0] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -45,6 +45,10 @@
 //! with probability 1/2); a share `--noise-prob` of the episodes feed the
 //! student a state with Gaussian noise of a per-episode std uniform in
 //! `[0, --noise-max]`. `--scene-prob 0 --noise-prob 0` turns both off.
+//! `--blue-box-prob P` (0.5) is the chance that a disturbed period has
+//! blue boxes and `--min-blue-boxes M` (1) their fewest (the count is
+//! uniform in M..=60), for more exposure to the disturbance the students
+//! handle worst.
 //! The frames of the `--augment` episodes go through the encoder's
 //! training augmentations (`byol_encoder::AugmentConfig`): a random
 //! convolution and, with probability `--cutout-prob` (0.5), 1 to
@@ -147,6 +151,8 @@ fn main() -> Result<()> {
         "cutout-prob",
         "max-cutouts",
         "max-cutout-px",
+        "blue-box-prob",
+        "min-blue-boxes",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let rounds: usize = flags.parse_or("rounds", 10)?;
@@ -231,6 +237,8 @@ fn main() -> Result<()> {
         lambda,
         scene: SceneRandomization {
             prob: flags.parse_or("scene-prob", 0.5)?,
+            blue_box_prob: flags.parse_or("blue-box-prob", 0.5)?,
+            min_blue_boxes: flags.parse_or("min-blue-boxes", 1)?,
             ..Default::default()
         },
         state_noise_prob: flags.parse_or("noise-prob", 0.5)?,

@@ -344,6 +344,20 @@ fn randomised_rollouts_disturb_the_scene_and_the_state() {
             "brightness",
         ),
         (
+            with_scene(SceneRandomization {
+                blue_box_prob: -0.1,
+                ..Default::default()
+            }),
+            "blue_box_prob",
+        ),
+        (
+            with_scene(SceneRandomization {
+                min_blue_boxes: 61,
+                ..Default::default()
+            }),
+            "min_blue_boxes",
+        ),
+        (
             DaggerConfig {
                 state_noise_max: f32::NAN,
                 ..Default::default()

@@ -108,11 +108,13 @@ pub struct DaggerConfig {
 /// Visual domain randomisation of the DAgger rollouts: every
 /// `period_steps` control steps the scene all envs are rendered in is
 /// redrawn. With probability `prob` the new period is disturbed, and then
-/// each of four disturbances is present independently with probability
-/// 1/2: blue boxes (count uniform in `1..=max_blue_boxes`), random objects
-/// (`1..=max_random_objects`), a brightness scale (uniform in
-/// `brightness`) and a hue shift (uniform in ±`max_hue_shift`). Placements
-/// are seeded from the trainer's generator, so runs are reproducible.
+/// each of four disturbances is present independently: blue boxes with
+/// probability `blue_box_prob` (count uniform in
+/// `min_blue_boxes..=max_blue_boxes`), and with probability 1/2 each
+/// random objects (`1..=max_random_objects`), a brightness scale (uniform
+/// in `brightness`) and a hue shift (uniform in ±`max_hue_shift`).
+/// Placements are seeded from the trainer's generator, so runs are
+/// reproducible.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SceneRandomization {
@@ -122,6 +124,12 @@ pub struct SceneRandomization {
     pub period_steps: usize,
     /// Most blue boxes in a disturbed period (default: 60).
     pub max_blue_boxes: usize,
+    /// Fewest blue boxes in a disturbed period that has them (default: 1).
+    pub min_blue_boxes: usize,
+    /// Probability that a disturbed period has blue boxes (default: 0.5;
+    /// at 0.5 the draw is the fair coin of the other disturbances, so runs
+    /// made before this setting existed reproduce).
+    pub blue_box_prob: f64,
     /// Most random objects in a disturbed period (default: 60).
     pub max_random_objects: usize,
     /// Range of the brightness scale (default: [0.4, 1.2]).
@@ -136,6 +144,8 @@ impl Default for SceneRandomization {
             prob: 0.0,
             period_steps: 100,
             max_blue_boxes: 60,
+            min_blue_boxes: 1,
+            blue_box_prob: 0.5,
             max_random_objects: 60,
             brightness: [0.4, 1.2],
             max_hue_shift: 0.5,
@@ -155,6 +165,21 @@ impl SceneRandomization {
         }
         if self.period_steps == 0 {
             return bad("period_steps must be > 0", "0".into());
+        }
+        if !(0.0..=1.0).contains(&self.blue_box_prob) {
+            return bad(
+                "blue_box_prob must be in [0, 1]",
+                format!("{}", self.blue_box_prob),
+            );
+        }
+        if self.max_blue_boxes > 0 && !(1..=self.max_blue_boxes).contains(&self.min_blue_boxes) {
+            return bad(
+                "min_blue_boxes must be in 1..=max_blue_boxes",
+                format!(
+                    "min {} with max {}",
+                    self.min_blue_boxes, self.max_blue_boxes
+                ),
+            );
         }
         let [lo, hi] = self.brightness;
         if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
@@ -651,15 +676,27 @@ impl Dagger {
         if self.rng.random::<f64>() >= sr.prob {
             return (base.clone(), settings, false);
         }
-        let pick = |max: usize, rng: &mut SmallRng| {
-            if max > 0 && rng.random::<bool>() {
-                rng.random_range(1..=max)
+        let pick = |min: usize, max: usize, p: f64, rng: &mut SmallRng| {
+            // A fair coin draws one bit as it always did (old seeds
+            // reproduce); other probabilities a uniform float.
+            let present = if p == 0.5 {
+                rng.random::<bool>()
+            } else {
+                rng.random::<f64>() < p
+            };
+            if max > 0 && present {
+                rng.random_range(min..=max)
             } else {
                 0
             }
         };
-        let blue_boxes = pick(sr.max_blue_boxes, &mut self.rng);
-        let random_objects = pick(sr.max_random_objects, &mut self.rng);
+        let blue_boxes = pick(
+            sr.min_blue_boxes,
+            sr.max_blue_boxes,
+            sr.blue_box_prob,
+            &mut self.rng,
+        );
+        let random_objects = pick(1, sr.max_random_objects, 0.5, &mut self.rng);
         if self.rng.random::<bool>() {
             let [lo, hi] = sr.brightness;
             settings.brightness = lo + (hi - lo) * self.rng.random::<f32>();
