@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr 1e-3] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--scene-prob 0.5] [--blue-box-prob 0.5] [--min-blue-boxes 1] [--noise-prob 0.5] [--noise-max 0.25] [--select robust] [--cutout-prob 0.5] [--max-cutouts 3] [--max-cutout-px 20] [--cutout-period 0] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr 1e-3] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--scene-prob 0.5] [--blue-box-prob 0.5] [--min-blue-boxes 1] [--noise-prob 0.5] [--noise-max 0.25] [--select robust] [--hue-probe H] [--cutout-prob 0.5] [--max-cutouts 3] [--max-cutout-px 20] [--cutout-period 0] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -62,7 +62,9 @@
 //! `--select robust` (the default) keeps, among the rounds with the most
 //! clean successes, the one that succeeds most often in three probes run
 //! after every round (60 blue boxes, 60 random objects, both placed with
-//! seed 7, which the tables do not use; state noise 0.2); `--select clean`
+//! seed 7, which the tables do not use; state noise 0.2); `--hue-probe H`
+//! adds a fourth, the clean scene seen with hue shift H (its episodes
+//! start from the per-round evaluation's seeds, not the tables'); `--select clean`
 //! keeps the fastest clean lap instead.
 
 #[global_allocator]
@@ -109,8 +111,10 @@ struct Manifest {
 
 /// The robustness probes run after every round with `--select robust`:
 /// 60 blue boxes, 60 random objects (placement seed 7, not the one the
-/// tables use), and state noise of std 0.2, 10 episodes each.
-fn probe_configs(base: &EvalConfig) -> Vec<EvalConfig> {
+/// tables use), and state noise of std 0.2, 10 episodes each; with
+/// `hue = Some(h)` (`--hue-probe h`) a fourth, the scene seen with hue
+/// shift `h`.
+fn probe_configs(base: &EvalConfig, hue: Option<f32>) -> Vec<EvalConfig> {
     let mut boxes = base.clone();
     boxes.distractors.blue_boxes = 60;
     boxes.distractors.seed = 7;
@@ -119,7 +123,13 @@ fn probe_configs(base: &EvalConfig) -> Vec<EvalConfig> {
     objects.distractors.seed = 7;
     let mut noise = base.clone();
     noise.env.disturbances.state_noise_std = 0.2;
-    vec![boxes, objects, noise]
+    let mut probes = vec![boxes, objects, noise];
+    if let Some(h) = hue {
+        let mut hued = base.clone();
+        hued.render.hue_shift = h;
+        probes.push(hued);
+    }
+    probes
 }
 
 fn main() -> Result<()> {
@@ -153,6 +163,7 @@ fn main() -> Result<()> {
         "max-cutout-px",
         "blue-box-prob",
         "min-blue-boxes",
+        "hue-probe",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let rounds: usize = flags.parse_or("rounds", 10)?;
@@ -259,8 +270,23 @@ fn main() -> Result<()> {
     let mut renderer = Renderer::new(RendererConfig::default())?;
     let mut eval_cfg = EvalConfig::for_track(track.clone());
     eval_cfg.seed = seed + 1000;
+    let hue_probe: Option<f32> = match flags.get("hue-probe") {
+        None => None,
+        Some(_) => {
+            let h: f32 = flags.parse_or("hue-probe", 0.0)?;
+            anyhow::ensure!(
+                h.is_finite() && (-1.0..=1.0).contains(&h),
+                "--hue-probe must be a hue shift in [-1, 1] (fraction of the wheel), got {h}"
+            );
+            anyhow::ensure!(
+                select == "robust",
+                "--hue-probe needs --select robust (the probes pick the kept round)"
+            );
+            Some(h)
+        }
+    };
     let probes = if select == "robust" {
-        probe_configs(&eval_cfg)
+        probe_configs(&eval_cfg, hue_probe)
     } else {
         Vec::new()
     };

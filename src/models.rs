@@ -68,7 +68,8 @@ pub fn teacher_of(path: &str, track: &Track) -> String {
 /// `train_student`'s default domain randomisation shows the student blue
 /// boxes, random objects, brightness and hue changes (other placements
 /// and levels than the tables') and state noise, and `--select robust`
-/// picks the kept round with distractor probes. A checkpoint without a
+/// picks the kept round with distractor probes (and a hue probe with
+/// `--hue-probe`). A checkpoint without a
 /// manifest is described as such.
 pub fn training_exposure(path: &str) -> String {
     let (manifest, json) = manifest_of(path);
@@ -98,7 +99,12 @@ pub fn training_exposure(path: &str) -> String {
     } else {
         "state noise unseen".to_string()
     };
-    let select = if select == "robust" {
+    let hue_probe = v["command"]
+        .as_str()
+        .is_some_and(|c| c.split_whitespace().any(|w| w == "--hue-probe"));
+    let select = if select == "robust" && hue_probe {
+        "round kept with distractor, noise and hue probes"
+    } else if select == "robust" {
         "round kept with distractor and noise probes"
     } else {
         "round kept by clean laps"
@@ -144,6 +150,12 @@ mod tests {
             e.contains("state noise unseen") && e.contains("clean laps"),
             "{e}"
         );
+        let hued = with_manifest(
+            "hued",
+            r#"{"command": "train_student -- --hue-probe 0.5", "select": "robust",
+                "dagger": {"scene": {"prob": 0.3}}}"#,
+        );
+        assert!(training_exposure(&hued).contains("noise and hue probes"));
         let fixed = with_manifest(
             "fixed",
             r#"{"command": "train_student -- --state-noise 0.1", "dagger": {}}"#,
