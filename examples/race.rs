@@ -38,6 +38,7 @@ use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Policy, Track, evaluate_with_renderer};
 use vision_racing::cli::Flags;
 use vision_racing::flight::{flight_gif, record_flight};
+use vision_racing::manifest::renderer_label;
 use vision_racing::models::{
     shipped_student, shipped_student_path, student_from, teacher_of, training_exposure,
 };
@@ -121,6 +122,7 @@ fn main() -> Result<()> {
         other => bail!("unknown --policy `{other}` (student, teacher or baseline)"),
     };
     let mut renderer = Renderer::new(RendererConfig::default())?;
+    println!("renderer: {}", renderer_label(&renderer));
     let mut report = evaluate_with_renderer(policy.as_mut(), &cfg, Some(&mut renderer))?;
     report_outputs(
         &track,

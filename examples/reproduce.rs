@@ -53,7 +53,7 @@ use policy_tcn::MlpActorCritic;
 use race_env::{EvalConfig, EvalReport, Policy, Track, evaluate_with_renderer};
 use serde::Serialize;
 use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision, write_json};
+use vision_racing::manifest::{command_line, git_revision, renderer_label, write_json};
 use vision_racing::models::{
     shipped_student, shipped_student_path, student_from, teacher_of, training_exposure,
 };
@@ -61,6 +61,8 @@ use vision_racing::plot::{Panel, Series, line_panels};
 
 #[derive(Serialize, Default)]
 struct TrackResults {
+    /// The rendering device (`vision_racing::manifest::renderer_label`).
+    renderer: String,
     /// The student checkpoint evaluated, if any.
     student_path: Option<String>,
     /// What it saw in training of the tested disturbances
@@ -256,7 +258,10 @@ fn main() -> Result<()> {
             c.seed = seed;
             c
         };
-        let mut res = TrackResults::default();
+        let mut res = TrackResults {
+            renderer: renderer_label(&renderer),
+            ..Default::default()
+        };
         let mut student = match &custom {
             Some(p) => Some(student_from(p)?.0),
             None => shipped_student(&track)?.map(|(s, _)| s),
@@ -331,9 +336,10 @@ fn main() -> Result<()> {
     )?;
     writeln!(
         md,
-        "Command: `{}` at `{}`.\n",
+        "Command: `{}` at `{}`, rendered by {}.\n",
         command_line(),
-        git_revision()
+        git_revision(),
+        renderer_label(&renderer)
     )?;
     writeln!(
         md,

@@ -84,13 +84,16 @@ use policy_tcn::{
 use race_env::{EnvConfig, EvalConfig, EvalReport, Track, evaluate_with_renderer};
 use serde::Serialize;
 use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision, write_json};
+use vision_racing::manifest::{command_line, git_revision, renderer_label, write_json};
 
 #[derive(Serialize)]
 struct Manifest {
     command: String,
     seed: u64,
     git_revision: String,
+    /// The rendering device of the rollouts and evaluations
+    /// (`vision_racing::manifest::renderer_label`).
+    renderer: String,
     track: String,
     teacher: String,
     encoder: String,
@@ -396,6 +399,7 @@ fn main() -> Result<()> {
                     command: command_line(),
                     seed,
                     git_revision: git_revision(),
+                    renderer: renderer_label(&renderer),
                     track: track.name.clone(),
                     teacher: teacher_path.clone(),
                     encoder: enc_path.clone(),

@@ -25,6 +25,15 @@ pub fn command_line() -> String {
         .to_string()
 }
 
+/// The rendering device a run used, e.g. `llvmpipe (LLVM 15.0.6, 256
+/// bits) on Vulkan`. Software rasterisers differ in edge rounding
+/// (lavapipe on Vulkan, llvmpipe on GL), so a marginal flight can end
+/// differently on the two; results record which one produced them.
+pub fn renderer_label(renderer: &gate_render::Renderer) -> String {
+    let info = renderer.adapter_info();
+    format!("{} on {:?}", info.name, info.backend)
+}
+
 /// Writes `value` as pretty JSON to `path` (creating directories).
 pub fn write_json(path: impl AsRef<std::path::Path>, value: &impl Serialize) -> anyhow::Result<()> {
     let path = path.as_ref();

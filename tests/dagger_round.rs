@@ -370,3 +370,66 @@ fn randomised_rollouts_disturb_the_scene_and_the_state() {
         assert!(err.to_string().contains(name), "{err}");
     }
 }
+
+/// One seeded round (scene randomisation, augmented episodes, state noise
+/// and the teacher mixed in) inside a rayon pool of `threads` threads:
+/// the round's losses and the trained student's action on a fixed input.
+fn seeded_round(threads: usize) -> (Vec<u32>, Vec<f32>) {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("pool");
+    pool.install(|| {
+        let teacher = circle_teacher();
+        let encoder = Encoder::new(EncoderConfig::default(), 3).expect("encoder");
+        let d = encoder.config().embedding_dim();
+        let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
+        let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
+        let cfg = DaggerConfig {
+            envs: 6,
+            steps_per_round: 30,
+            updates: 20,
+            batch: 32,
+            beta_rounds: 2,
+            beta_start: 0.5,
+            scene: SceneRandomization {
+                prob: 0.5,
+                period_steps: 10,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let mut env_cfg = EnvConfig::for_track(Track::circle());
+        env_cfg.init.along_track_prob = 0.5;
+        let mut dagger = Dagger::new(&student, cfg, env_cfg, 4).expect("dagger");
+        let s = dagger
+            .round(&mut student, &teacher, &mut renderer)
+            .expect("round");
+        let losses = [s.action_loss, s.latent_loss, s.fresh_action_loss]
+            .map(f32::to_bits)
+            .to_vec();
+        let c = student.tcn.config();
+        let windows: Vec<f32> = (0..3 * c.history * c.input_dim())
+            .map(|i| (i as f32 * 0.37).sin())
+            .collect();
+        let x = student.tcn.normalized_windows(&windows).expect("windows");
+        let action = student
+            .tcn
+            .forward(&x)
+            .expect("forward")
+            .action
+            .flatten_all()
+            .and_then(|t| t.to_vec1::<f32>())
+            .expect("action");
+        (losses, action)
+    })
+}
+
+#[test]
+fn a_seeded_round_is_identical_whatever_the_thread_count() {
+    let one = seeded_round(1);
+    let two = seeded_round(2);
+    let again = seeded_round(2);
+    assert_eq!(one, two, "1 thread vs 2 threads");
+    assert_eq!(two, again, "2 threads, run twice");
+}
