@@ -1,6 +1,6 @@
 //! Distil the state-based teacher into the vision student (DAgger).
 //!
-//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr 1e-3] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--scene-prob 0.5] [--blue-box-prob 0.5] [--min-blue-boxes 1] [--noise-prob 0.5] [--noise-max 0.25] [--select robust] [--hue-probe H] [--cutout-prob 0.5] [--max-cutouts 3] [--max-cutout-px 20] [--cutout-period 0] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
+//! `cargo run --release --example train_student [-- --track circle] [--rounds 10] [--envs 32] [--steps 300] [--updates 1600] [--lambda 0.1] [--augment 0.5] [--takeover 0.25] [--lr 1e-3] [--lr-final 1e-4] [--state-noise 0] [--init <student.safetensors>] [--beta-start 1] [--channels 64] [--history 16] [--scene-prob 0.5] [--blue-box-prob 0.5] [--min-blue-boxes 1] [--noise-prob 0.5] [--noise-max 0.25] [--select robust] [--hue-probe H] [--box-placements K] [--cutout-prob 0.5] [--max-cutouts 3] [--max-cutout-px 20] [--cutout-period 0] [--encoder models/encoder.safetensors] [--teacher models/teacher-<track>.safetensors] [--seed 0]`
 //!
 //! Loads the shipped teacher `models/teacher-<track>.safetensors` and the
 //! frozen image encoder, and runs `policy_tcn::Dagger`: each round renders
@@ -64,7 +64,9 @@
 //! after every round (60 blue boxes, 60 random objects, both placed with
 //! seed 7, which the tables do not use; state noise 0.2); `--hue-probe H`
 //! adds a fourth, the clean scene seen with hue shift H (its episodes
-//! start from the per-round evaluation's seeds, not the tables'); `--select clean`
+//! start from the per-round evaluation's seeds, not the tables');
+//! `--box-placements K` runs the blue-box probe at K placements (seeds
+//! 100, 101, …) instead of one; `--select clean`
 //! keeps the fastest clean lap instead.
 
 #[global_allocator]
@@ -115,18 +117,29 @@ struct Manifest {
 /// The robustness probes run after every round with `--select robust`:
 /// 60 blue boxes, 60 random objects (placement seed 7, not the one the
 /// tables use), and state noise of std 0.2, 10 episodes each; with
-/// `hue = Some(h)` (`--hue-probe h`) a fourth, the scene seen with hue
-/// shift `h`.
-fn probe_configs(base: &EvalConfig, hue: Option<f32>) -> Vec<EvalConfig> {
-    let mut boxes = base.clone();
-    boxes.distractors.blue_boxes = 60;
-    boxes.distractors.seed = 7;
+/// `hue = Some(h)` (`--hue-probe h`) one more, the scene seen with hue
+/// shift `h`; with `box_placements = K > 0` (`--box-placements K`) the
+/// blue-box probe runs at the K placements seeded 100, 101, … instead of
+/// seed 7 (none of them the tables' seeds 0–7), since one placement says
+/// little about the others.
+fn probe_configs(base: &EvalConfig, hue: Option<f32>, box_placements: u64) -> Vec<EvalConfig> {
+    let boxes_at = |seed: u64| {
+        let mut boxes = base.clone();
+        boxes.distractors.blue_boxes = 60;
+        boxes.distractors.seed = seed;
+        boxes
+    };
+    let mut probes = if box_placements == 0 {
+        vec![boxes_at(7)]
+    } else {
+        (100..100 + box_placements).map(boxes_at).collect()
+    };
     let mut objects = base.clone();
     objects.distractors.random_objects = 60;
     objects.distractors.seed = 7;
     let mut noise = base.clone();
     noise.env.disturbances.state_noise_std = 0.2;
-    let mut probes = vec![boxes, objects, noise];
+    probes.extend([objects, noise]);
     if let Some(h) = hue {
         let mut hued = base.clone();
         hued.render.hue_shift = h;
@@ -167,6 +180,7 @@ fn main() -> Result<()> {
         "blue-box-prob",
         "min-blue-boxes",
         "hue-probe",
+        "box-placements",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let rounds: usize = flags.parse_or("rounds", 10)?;
@@ -288,8 +302,13 @@ fn main() -> Result<()> {
             Some(h)
         }
     };
+    let box_placements: u64 = flags.parse_or("box-placements", 0)?;
+    anyhow::ensure!(
+        box_placements == 0 || select == "robust",
+        "--box-placements needs --select robust (the probes pick the kept round)"
+    );
     let probes = if select == "robust" {
-        probe_configs(&eval_cfg, hue_probe)
+        probe_configs(&eval_cfg, hue_probe, box_placements)
     } else {
         Vec::new()
     };
