@@ -371,8 +371,8 @@ fn randomised_rollouts_disturb_the_scene_and_the_state() {
     }
 }
 
-/// One seeded round (scene randomisation, augmented episodes, state noise
-/// and the teacher mixed in) inside a rayon pool of `threads` threads:
+/// One seeded round (scene randomisation, augmented episodes with redrawn
+/// cutouts, state noise, teacher takeover and the teacher mixed in) inside a rayon pool of `threads` threads:
 /// the round's losses and the trained student's action on a fixed input.
 fn seeded_round(threads: usize) -> (Vec<u32>, Vec<f32>) {
     let pool = rayon::ThreadPoolBuilder::new()
@@ -392,6 +392,10 @@ fn seeded_round(threads: usize) -> (Vec<u32>, Vec<f32>) {
             batch: 32,
             beta_rounds: 2,
             beta_start: 0.5,
+            augment_prob: 0.5,
+            cutout_period_steps: 5,
+            takeover: 0.25,
+            state_noise_prob: 0.5,
             scene: SceneRandomization {
                 prob: 0.5,
                 period_steps: 10,
