@@ -28,6 +28,13 @@ fn small_student(embedding_dim: usize) -> TcnStudent {
     .expect("student")
 }
 
+/// A small TCN student behind a seeded, untrained encoder.
+fn vision_student(encoder_seed: u64) -> VisionStudent {
+    let encoder = Encoder::new(EncoderConfig::default(), encoder_seed).expect("encoder");
+    let d = encoder.config().embedding_dim();
+    VisionStudent::new(small_student(d), encoder).expect("student")
+}
+
 /// The shipped circle teacher, the labeller of every test here.
 fn circle_teacher() -> MlpActorCritic {
     MlpActorCritic::load(concat!(
@@ -40,9 +47,7 @@ fn circle_teacher() -> MlpActorCritic {
 #[test]
 fn dagger_rounds_reduce_the_action_error() {
     let teacher = circle_teacher();
-    let encoder = Encoder::new(EncoderConfig::default(), 3).expect("encoder");
-    let d = encoder.config().embedding_dim();
-    let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
+    let mut student = vision_student(3);
     let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
     let cfg = DaggerConfig {
         envs: 8,
@@ -80,9 +85,7 @@ fn dagger_rounds_reduce_the_action_error() {
 #[test]
 fn student_and_teacher_agree_on_a_recorded_batch() {
     let teacher = circle_teacher();
-    let encoder = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
-    let d = encoder.config().embedding_dim();
-    let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
+    let mut student = vision_student(5);
     let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
     // One round with the teacher flying (β = 1) records 8 × 50 labelled
     // steps with their rendered frames; the student is fitted to them.
@@ -142,9 +145,7 @@ fn augmented_episodes_change_what_the_student_sees() {
     // Clean; one draw of convolution and cutouts per episode; cutouts
     // redrawn every 2 steps.
     for (prob, period) in [(0.0, 0), (1.0, 0), (1.0, 2)] {
-        let encoder = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
-        let d = encoder.config().embedding_dim();
-        let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
+        let mut student = vision_student(5);
         let cfg = DaggerConfig {
             envs: 4,
             steps_per_round: 10,
@@ -280,9 +281,7 @@ fn randomised_rollouts_disturb_the_scene_and_the_state() {
     let teacher = circle_teacher();
     let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
     let run = |scene_prob: f64, noise_prob: f64, renderer: &mut Renderer| {
-        let encoder = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
-        let d = encoder.config().embedding_dim();
-        let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
+        let mut student = vision_student(5);
         let cfg = DaggerConfig {
             envs: 4,
             steps_per_round: 10,
@@ -381,9 +380,7 @@ fn seeded_round(threads: usize) -> (Vec<u32>, Vec<f32>) {
         .expect("pool");
     pool.install(|| {
         let teacher = circle_teacher();
-        let encoder = Encoder::new(EncoderConfig::default(), 3).expect("encoder");
-        let d = encoder.config().embedding_dim();
-        let mut student = VisionStudent::new(small_student(d), encoder).expect("student");
+        let mut student = vision_student(3);
         let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
         let cfg = DaggerConfig {
             envs: 6,
