@@ -1,7 +1,8 @@
 //! Render the encoder's training set: first-person images with ground truth
 //! along teacher rollouts (and perturbed ones) on every built-in track.
 //!
-//! `cargo run --release --example encoder_dataset [-- --images 36000] [--out data/encoder] [--seed 0]`
+//! `cargo run --release --example encoder_dataset [-- --images 36000] [--out data/encoder] [--seed 0]
+//! [--distractor-prob 0] [--max-blue-boxes 60] [--max-random-objects 60]`
 //!
 //! Per track (an equal share of `--images`): 32 envs fly the shipped
 //! teacher (`models/teacher-<track>.safetensors`; the baseline controller
@@ -14,13 +15,25 @@
 //! test) and written in shards of 2048 images with their ground truth and a
 //! manifest (`byol_encoder::Dataset` reads it), and a preview grid with the
 //! ground-truth boxes to `results/encoder_dataset-preview.png`.
+//!
+//! `--distractor-prob P` (default 0, the shipped encoder's dataset) renders
+//! each group of 64 images, with probability P, in a scene holding
+//! 0..=`--max-blue-boxes` blue boxes and 0..=`--max-random-objects` random
+//! objects at a fresh placement (seeds above 2³², never the evaluation's);
+//! their ground truth counts gates hidden behind the distractors as
+//! occluded, so the detector learns that a blue box is not a gate. The
+//! draws come from their own seeded stream, so P = 0 writes the same
+//! images as before the flag existed.
 
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
 
 use anyhow::Result;
+use anyhow::bail;
 use byol_encoder::{DatasetManifest, DetectionConfig, GateRole, ShardLabels, ShardWriter};
-use gate_render::{ImageBatch, Pose, RenderSettings, Renderer, RendererConfig};
+use gate_render::{
+    DistractorConfig, ImageBatch, Pose, RenderSettings, Renderer, RendererConfig, Scene,
+};
 use glam::{EulerRot, Quat, Vec3};
 use indicatif::{ProgressBar, ProgressStyle};
 use race_env::Track;
@@ -33,12 +46,28 @@ use vision_racing::rollout::PoseSampler;
 
 const SHARD: usize = 2048;
 const ENVS: usize = 32;
+/// Images that share one scene choice (clean or one distractor placement).
+const GROUP: usize = 64;
 
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["images", "out", "seed"])?;
+    let flags = Flags::parse(&[
+        "images",
+        "out",
+        "seed",
+        "distractor-prob",
+        "max-blue-boxes",
+        "max-random-objects",
+    ])?;
     let total: usize = flags.parse_or("images", 36_000)?;
     let out = flags.get("out").unwrap_or("data/encoder").to_string();
     let seed: u64 = flags.parse_or("seed", 0)?;
+    let distractor_prob: f32 = flags.parse_or("distractor-prob", 0.0)?;
+    if !(0.0..=1.0).contains(&distractor_prob) {
+        bail!("--distractor-prob must be in [0, 1], got {distractor_prob}");
+    }
+    let max_blue_boxes: usize = flags.parse_or("max-blue-boxes", 60)?;
+    let max_random_objects: usize = flags.parse_or("max-random-objects", 60)?;
+    let mut scene_rng = SmallRng::seed_from_u64(seed ^ 0xd157_7ac7_0125_0bb5);
     let tracks = ["circle", "figure8", "splits"];
     let mut renderer = Renderer::new(RendererConfig::default())?;
     let size = renderer.camera().width as usize;
@@ -51,6 +80,9 @@ fn main() -> Result<()> {
             tracks: tracks.iter().map(|s| s.to_string()).collect(),
             command: command_line(),
             git_revision: git_revision(),
+            distractor_prob,
+            max_blue_boxes,
+            max_random_objects,
             ..Default::default()
         },
     )?;
@@ -94,7 +126,33 @@ fn main() -> Result<()> {
             }
             if pending.len() >= 256 || made + pending.len() >= share {
                 pending.truncate(share - made);
-                let batch = renderer.render(&pending, &RenderSettings::default())?;
+                // Each group of GROUP images: the clean scene or, with
+                // probability P, one with a fresh distractor placement.
+                let mut batch = ImageBatch::zeros(0, size, size);
+                let mut truth = Vec::with_capacity(pending.len());
+                for group in pending.chunks(GROUP) {
+                    let distract =
+                        distractor_prob > 0.0 && scene_rng.random::<f32>() < distractor_prob;
+                    let group_scene = if distract {
+                        let cfg = DistractorConfig {
+                            blue_boxes: scene_rng.random_range(0..=max_blue_boxes),
+                            random_objects: scene_rng.random_range(0..=max_random_objects),
+                            seed: scene_rng.random::<u32>() as u64 | (1 << 32),
+                        };
+                        scene.clone().with_distractors(&cfg)
+                    } else {
+                        scene.clone()
+                    };
+                    set_scene_if_changed(&mut renderer, &group_scene)?;
+                    let b = renderer.render(group, &RenderSettings::default())?;
+                    batch.data.extend_from_slice(&b.data);
+                    batch.n += b.n;
+                    truth.extend(
+                        group
+                            .iter()
+                            .map(|p| group_scene.ground_truth(renderer.camera(), p)),
+                    );
+                }
                 images.extend_from_slice(&batch.data);
                 // Eight views per track, with their positive gates boxed.
                 if preview_count[ti] < 8 {
@@ -104,8 +162,8 @@ fn main() -> Result<()> {
                         .take(8 - preview_count[ti])
                     {
                         let mut img = batch.view(k).to_vec();
-                        for g in scene.ground_truth(renderer.camera(), &pending[k]) {
-                            if DetectionConfig::default().role(&g) == GateRole::Positive {
+                        for g in &truth[k] {
+                            if DetectionConfig::default().role(g) == GateRole::Positive {
                                 draw_box(&mut img, size, g.bbox_px);
                             }
                         }
@@ -114,13 +172,13 @@ fn main() -> Result<()> {
                         preview_count[ti] += 1;
                     }
                 }
-                for p in &pending {
+                for (p, t) in pending.iter().zip(truth) {
                     labels.tracks.push(name.to_string());
                     let (x, y, z, w) = (p.rotation.x, p.rotation.y, p.rotation.z, p.rotation.w);
                     labels
                         .poses
                         .push([p.position.x, p.position.y, p.position.z, x, y, z, w]);
-                    labels.truth.push(scene.ground_truth(renderer.camera(), p));
+                    labels.truth.push(t);
                 }
                 made += pending.len();
                 bar.inc(pending.len() as u64);
@@ -156,6 +214,15 @@ fn main() -> Result<()> {
         manifest.shards.len(),
         bar.elapsed().as_secs_f64()
     );
+    Ok(())
+}
+
+/// Uploads `scene` unless the renderer already holds it (uploading
+/// rebuilds the mesh).
+fn set_scene_if_changed(renderer: &mut Renderer, scene: &Scene) -> Result<()> {
+    if renderer.scene() != scene {
+        renderer.set_scene(scene)?;
+    }
     Ok(())
 }
 

@@ -9,7 +9,7 @@
 //! detection loss on both, BYOL between them (`--no-byol`: detection only,
 //! the ablation, written to `models/encoder-nobyol.safetensors`). After
 //! every epoch it measures AP50 / precision / recall on up to 3000 held-out
-//! images, appends a row to `results/train_encoder[-nobyol].csv` and
+//! images, appends a row to `results/train_<checkpoint stem>.csv` and
 //! saves the checkpoint with a manifest (command, seed, git revision,
 //! dataset, wall time, metrics). A non-finite loss stops training with an
 //! error and leaves the last good checkpoint in place.
@@ -61,7 +61,6 @@ fn main() -> Result<()> {
     } else {
         "models/encoder-nobyol.safetensors".into()
     });
-    let suffix = if byol { "" } else { "-nobyol" };
     let cfg = TrainConfig {
         batch: flags.parse_or("batch", 64)?,
         byol_weight: if byol { 1.0 } else { 0.0 },
@@ -110,7 +109,11 @@ fn main() -> Result<()> {
     );
     let mut trainer = Trainer::new(enc_cfg.clone(), cfg.clone(), total_steps, seed)?;
     std::fs::create_dir_all("results")?;
-    let csv_path = format!("results/train_encoder{suffix}.csv");
+    let stem = std::path::Path::new(&out)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("encoder");
+    let csv_path = format!("results/train_{stem}.csv");
     let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path)?);
     writeln!(
         csv,

@@ -47,6 +47,17 @@ pub struct DatasetManifest {
     pub command: String,
     /// Git revision of the code that wrote it.
     pub git_revision: String,
+    /// Fraction of images rendered with visual distractors in the scene
+    /// (0 for a clean dataset; absent in manifests written before it
+    /// existed, which were all clean).
+    #[serde(default)]
+    pub distractor_prob: f32,
+    /// Most blue boxes in a distractor scene (each such scene draws 0..=this).
+    #[serde(default)]
+    pub max_blue_boxes: usize,
+    /// Most random objects in a distractor scene (each draws 0..=this).
+    #[serde(default)]
+    pub max_random_objects: usize,
 }
 
 /// A dataset in memory.
