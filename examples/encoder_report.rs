@@ -1,7 +1,12 @@
 //! How well the image encoder detects gates and how stable its embedding is
 //! under the paper's test-time disturbances, with and without BYOL.
 //!
-//! `cargo run --release --example encoder_report [-- --encoder models/encoder.safetensors] [--ablation models/encoder-nobyol.safetensors] [--images-per-track 600] [--seed 7]`
+//! `cargo run --release --example encoder_report [-- --encoder models/encoder.safetensors] [--ablation models/encoder-nobyol.safetensors] [--images-per-track 600] [--seed 7]
+//! [--names byol,detection-only] [--out results/encoder]`
+//!
+//! `--names` labels the two encoders in the report and plots; `--out` is
+//! the prefix of the files written (`<out>.json`, `<out>-detection.png`, …),
+//! so comparing other checkpoints leaves the shipped report alone.
 //!
 //! For each built-in track it renders fresh viewpoints along noisy flights
 //! of the shipped teacher (a seed the dataset did not use) and one clean
@@ -305,7 +310,26 @@ fn tsne(z: &[f32], d: usize, seed: u64) -> Vec<(f64, f64)> {
 }
 
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["encoder", "ablation", "images-per-track", "seed"])?;
+    let flags = Flags::parse(&[
+        "encoder",
+        "ablation",
+        "images-per-track",
+        "seed",
+        "names",
+        "out",
+    ])?;
+    let out = flags.get("out").unwrap_or("results/encoder").to_string();
+    let names: Vec<String> = flags
+        .get("names")
+        .unwrap_or("byol,detection-only")
+        .split(',')
+        .map(String::from)
+        .collect();
+    if names.len() != 2 || names.iter().any(|n| n.is_empty()) {
+        anyhow::bail!(
+            "--names takes two non-empty labels separated by a comma (encoder, ablation), got {names:?}"
+        );
+    }
     let enc_path = flags
         .get("encoder")
         .unwrap_or("models/encoder.safetensors")
@@ -317,7 +341,7 @@ fn main() -> Result<()> {
     let per_track: usize = flags.parse_or("images-per-track", 600)?;
     let seed: u64 = flags.parse_or("seed", 7)?;
     let mut encoders: Vec<(String, String, Encoder)> = vec![(
-        "byol".into(),
+        names[0].clone(),
         enc_path.clone(),
         Encoder::load(&enc_path).with_context(|| {
             format!(
@@ -326,7 +350,7 @@ fn main() -> Result<()> {
         })?,
     )];
     match Encoder::load(&abl_path) {
-        Ok(e) => encoders.push(("detection-only".into(), abl_path.clone(), e)),
+        Ok(e) => encoders.push((names[1].clone(), abl_path.clone(), e)),
         Err(e) => println!("no ablation encoder ({e}); reporting the BYOL encoder only"),
     }
     let det = DetectionConfig::default();
@@ -622,7 +646,7 @@ fn main() -> Result<()> {
         })
         .collect();
     bar_groups(
-        "results/encoder-detection.png",
+        format!("{out}-detection.png"),
         "gate detection AP50 on held-out views, per condition",
         "AP50",
         &cats,
@@ -646,7 +670,7 @@ fn main() -> Result<()> {
         })
         .collect();
     bar_groups(
-        "results/encoder-alignment.png",
+        format!("{out}-alignment.png"),
         "embedding cosine similarity to the clean frame (last group: between different poses)",
         "cos similarity",
         &al_cats,
@@ -654,7 +678,7 @@ fn main() -> Result<()> {
         1100,
         450,
     )?;
-    scatter_grid("results/encoder-tsne.png", &tsne_panels, 4, 1600, 1200)?;
+    scatter_grid(format!("{out}-tsne.png"), &tsne_panels, 4, 1600, 1200)?;
     let report = Report {
         command: command_line(),
         git_revision: git_revision(),
@@ -664,9 +688,7 @@ fn main() -> Result<()> {
         sources,
         encoders: encoders.iter().map(|e| e.0.clone()).zip(results).collect(),
     };
-    write_json("results/encoder.json", &report)?;
-    println!(
-        "wrote results/encoder.json, results/encoder-detection.png, results/encoder-alignment.png, results/encoder-tsne.png"
-    );
+    write_json(format!("{out}.json"), &report)?;
+    println!("wrote {out}.json, {out}-detection.png, {out}-alignment.png, {out}-tsne.png");
     Ok(())
 }
