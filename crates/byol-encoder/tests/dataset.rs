@@ -13,7 +13,12 @@ fn temp_dir(name: &str) -> std::path::PathBuf {
 }
 
 /// Two shards of `n` images each with real ground truth from the demo scene.
-fn write_dataset(dir: &std::path::Path, size: usize, n: usize, prob: f32) -> Vec<u8> {
+fn write_dataset(
+    dir: &std::path::Path,
+    size: usize,
+    n: usize,
+    prob: f32,
+) -> byol_encoder::Result<Vec<u8>> {
     let scene = Scene::demo_circle();
     let camera = CameraConfig::default();
     let mut writer = ShardWriter::new(
@@ -27,8 +32,7 @@ fn write_dataset(dir: &std::path::Path, size: usize, n: usize, prob: f32) -> Vec
             max_random_objects: 10,
             ..Default::default()
         },
-    )
-    .unwrap();
+    )?;
     let mut all = Vec::new();
     for shard in 0..2 {
         let images: Vec<u8> = (0..n * size * size * 3)
@@ -49,17 +53,17 @@ fn write_dataset(dir: &std::path::Path, size: usize, n: usize, prob: f32) -> Vec
                 .push([p.position.x, p.position.y, p.position.z, 0.0, 0.0, 0.0, 1.0]);
             labels.truth.push(scene.ground_truth(&camera, &p));
         }
-        writer.write(&images, &labels).unwrap();
+        writer.write(&images, &labels)?;
         all.extend(images);
     }
-    writer.finish().unwrap();
-    all
+    writer.finish()?;
+    Ok(all)
 }
 
 #[test]
 fn a_written_dataset_reads_back_unchanged_with_its_distractor_settings() {
     let dir = temp_dir("roundtrip");
-    let images = write_dataset(&dir, 8, 5, 0.5);
+    let images = write_dataset(&dir, 8, 5, 0.5).unwrap();
     let (ds, m) = Dataset::load(&dir).unwrap();
     assert_eq!(ds.len(), 10);
     assert_eq!(ds.images, images);
@@ -82,7 +86,7 @@ fn a_written_dataset_reads_back_unchanged_with_its_distractor_settings() {
 #[test]
 fn a_manifest_without_distractor_fields_reads_as_a_clean_dataset() {
     let dir = temp_dir("old-manifest");
-    write_dataset(&dir, 8, 3, 0.25);
+    write_dataset(&dir, 8, 3, 0.25).unwrap();
     let path = dir.join("manifest.json");
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
@@ -103,7 +107,7 @@ fn a_manifest_without_distractor_fields_reads_as_a_clean_dataset() {
 #[test]
 fn a_truncated_shard_is_an_error_naming_it() {
     let dir = temp_dir("truncated");
-    write_dataset(&dir, 8, 3, 0.0);
+    write_dataset(&dir, 8, 3, 0.0).unwrap();
     let bin = dir.join("shard-001.bin");
     let bytes = std::fs::read(&bin).unwrap();
     std::fs::write(&bin, &bytes[..bytes.len() - 1]).unwrap();
