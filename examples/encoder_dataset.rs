@@ -19,11 +19,11 @@
 //! `--distractor-prob P` (default 0, the shipped encoder's dataset) renders
 //! each group of 64 images, with probability P, in a scene holding
 //! 0..=`--max-blue-boxes` blue boxes and 0..=`--max-random-objects` random
-//! objects at a fresh placement (seeds above 2³², never the evaluation's);
-//! their ground truth counts gates hidden behind the distractors as
-//! occluded, so the detector learns that a blue box is not a gate. The
-//! draws come from their own seeded stream, so P = 0 writes the same
-//! images as before the flag existed.
+//! objects at a fresh placement (placement seeds ≥ 2³², never the
+//! evaluation's); their ground truth counts gates hidden behind the
+//! distractors as occluded, so the detector learns that a blue box is not a
+//! gate. These draws come from their own seeded stream, so P leaves the
+//! viewpoints and their perturbations unchanged.
 
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
