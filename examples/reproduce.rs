@@ -20,10 +20,11 @@
 //! I–III, Flightmare). A track without a shipped student gets "no student"
 //! cells; nothing of ours is filled in by hand. The embedding-alignment figure comes from
 //! `encoder_report`. The full run renders every step of every episode of
-//! the student (about 10 × 20 evaluations per track): 163 s here for the
-//! three tracks with their students on the idle machine (210 s with the
-//! previous students; how long depends on how long they survive the
-//! disturbed episodes); 42–185 s for one track with `--student`. The
+//! the student (about 10 × 20 evaluations per track): 93 s here for the
+//! three tracks with the shipped students on the idle machine (220 s with
+//! `--placements 8`; 163 s and 210 s with earlier students: how long
+//! depends on how long they survive the disturbed episodes); 42–185 s for
+//! one track with `--student`. The
 //! tables' header names each student, its teacher (the one its manifest
 //! names, which Table I and the drift figure fly) and what of the tested
 //! disturbances it saw in training, and Table I is followed by the
