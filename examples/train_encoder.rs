@@ -47,6 +47,9 @@ struct Manifest {
     wall_time_s: f64,
     encoder: EncoderConfig,
     training: TrainConfig,
+    /// Detection on the dataset's held-out images (clean ones for a clean
+    /// dataset; the name predates `encoder_dataset --distractor-prob`, whose
+    /// held-out images hold distractors in the same share as the rest).
     heldout_clean: DetectionMetrics,
 }
 
@@ -228,7 +231,7 @@ fn main() -> Result<()> {
     }
     bar.finish();
     println!(
-        "trained {} steps in {:.0} s -> {out}; held-out clean: {:?}",
+        "trained {} steps in {:.0} s -> {out}; held-out: {:?}",
         trainer.steps(),
         t0.elapsed().as_secs_f64(),
         last
