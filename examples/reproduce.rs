@@ -20,8 +20,8 @@
 //! I–III, Flightmare). A track without a shipped student gets "no student"
 //! cells; nothing of ours is filled in by hand. The embedding-alignment figure comes from
 //! `encoder_report`. The full run renders every step of every episode of
-//! the student (about 10 × 20 evaluations per track): 93 s here for the
-//! three tracks with the shipped students on the idle machine (220 s with
+//! the student (about 10 × 20 evaluations per track): 95 s here for the
+//! three tracks with the shipped students on the idle machine (245 s with
 //! `--placements 8`; 163 s and 210 s with earlier students: how long
 //! depends on how long they survive the disturbed episodes); 42–185 s for
 //! one track with `--student`. The
