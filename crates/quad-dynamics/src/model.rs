@@ -496,50 +496,22 @@ impl QuadModel {
             return Err(QuadError::NonFiniteInitialState { field });
         }
         let (applied, clamped) = self.clamp_command(cmd);
-        let n_sub = (dt_s / self.params.max_substep_s).ceil().max(1.0) as usize;
-        let h = dt_s / n_sub as f64;
         let mut x = state.to_vector();
-        let mut thrust_cmd = [0.0; 4];
-        for _ in 0..n_sub {
-            thrust_cmd = match applied {
-                Command::CollectiveThrustBodyRates {
-                    thrust_m_s2,
-                    body_rates_rad_s,
-                } => {
-                    let rates = DVec3::new(x[10], x[11], x[12]);
-                    let rates_cmd = DVec3::new(
-                        body_rates_rad_s[0] as f64,
-                        body_rates_rad_s[1] as f64,
-                        body_rates_rad_s[2] as f64,
-                    );
-                    self.rate_controller(thrust_m_s2 as f64 * self.params.mass_kg, rates_cmd, rates)
-                }
-                Command::RotorThrusts(f) => [f[0] as f64, f[1] as f64, f[2] as f64, f[3] as f64],
-            };
-            let mut omega_cmd = [0.0; 4];
-            for i in 0..4 {
-                omega_cmd[i] = self.thrust_to_speed(thrust_cmd[i]);
+        let thrust_cmd = self.substeps(&mut x, dt_s, |x| match applied {
+            Command::CollectiveThrustBodyRates {
+                thrust_m_s2,
+                body_rates_rad_s,
+            } => {
+                let rates = DVec3::new(x[10], x[11], x[12]);
+                let rates_cmd = DVec3::new(
+                    body_rates_rad_s[0] as f64,
+                    body_rates_rad_s[1] as f64,
+                    body_rates_rad_s[2] as f64,
+                );
+                self.rate_controller(thrust_m_s2 as f64 * self.params.mass_kg, rates_cmd, rates)
             }
-            // A motor lag much shorter than the sub-step is stiff for RK4
-            // (unstable beyond h/τ ≈ 2.8) and below the sub-step's
-            // resolution: treat it as instantaneous.
-            if self.params.motor_tau_s < 0.25 * h {
-                for i in 0..4 {
-                    x[13 + i] = omega_cmd[i];
-                }
-            }
-            x = self
-                .integrator
-                .step(|y| self.derivative(y, &omega_cmd), &x, h);
-            // Renormalise the quaternion and keep motor speeds in range.
-            let qn = (x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6]).sqrt();
-            for k in 3..7 {
-                x[k] /= qn;
-            }
-            for i in 0..4 {
-                x[13 + i] = x[13 + i].clamp(self.omega_min, self.omega_max);
-            }
-        }
+            Command::RotorThrusts(f) => [f[0] as f64, f[1] as f64, f[2] as f64, f[3] as f64],
+        });
         let new_state = QuadState::from_vector(&x);
         if let Some(field) = new_state.first_non_finite() {
             return Err(QuadError::NonFiniteState { field, dt_s });
@@ -557,6 +529,88 @@ impl QuadModel {
             specific_force_body_m_s2,
             accel_world_m_s2,
         })
+    }
+
+    /// Advances the flat state `x` by `dt_s` under rotor thrust commands
+    /// (N, in `f64`, clamped to the rotor range) held over the step: the
+    /// same sub-steps, integrator, quaternion renormalisation and motor
+    /// clamping as [`QuadModel::step`] with [`Command::RotorThrusts`],
+    /// without the `f32` rounding of the command. Trajectory optimisers
+    /// (the time-optimal planner) shoot with it.
+    ///
+    /// Errors on a non-positive or non-finite `dt_s`, a non-finite command or
+    /// state, or a step that produces a non-finite state.
+    pub fn step_rotor_thrusts(
+        &self,
+        x: &StateVector,
+        rotor_thrust_cmd_n: [f64; 4],
+        dt_s: f64,
+    ) -> Result<StateVector> {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(QuadError::InvalidTimeStep { dt_s });
+        }
+        for (i, f) in rotor_thrust_cmd_n.iter().enumerate() {
+            if !f.is_finite() {
+                return Err(QuadError::NonFiniteCommand {
+                    field: format!("rotor_thrusts[{i}]"),
+                    value: *f as f32,
+                });
+            }
+        }
+        if let Some(field) = QuadState::from_vector(x).first_non_finite() {
+            return Err(QuadError::NonFiniteInitialState { field });
+        }
+        let mut cmd = rotor_thrust_cmd_n;
+        for c in &mut cmd {
+            *c = c.clamp(self.thrust_min_n, self.thrust_max_n);
+        }
+        let mut y = *x;
+        self.substeps(&mut y, dt_s, |_| cmd);
+        if let Some(field) = QuadState::from_vector(&y).first_non_finite() {
+            return Err(QuadError::NonFiniteState { field, dt_s });
+        }
+        Ok(y)
+    }
+
+    /// Integrates `x` over `dt_s` in sub-steps of at most `max_substep_s`,
+    /// asking `thrust_cmd_of` for the rotor thrust commands (N) at the start
+    /// of each sub-step; returns the last sub-step's commands.
+    fn substeps(
+        &self,
+        x: &mut StateVector,
+        dt_s: f64,
+        mut thrust_cmd_of: impl FnMut(&StateVector) -> [f64; 4],
+    ) -> [f64; 4] {
+        let n_sub = (dt_s / self.params.max_substep_s).ceil().max(1.0) as usize;
+        let h = dt_s / n_sub as f64;
+        let mut thrust_cmd = [0.0; 4];
+        for _ in 0..n_sub {
+            thrust_cmd = thrust_cmd_of(x);
+            let mut omega_cmd = [0.0; 4];
+            for i in 0..4 {
+                omega_cmd[i] = self.thrust_to_speed(thrust_cmd[i]);
+            }
+            // A motor lag much shorter than the sub-step is stiff for RK4
+            // (unstable beyond h/τ ≈ 2.8) and below the sub-step's
+            // resolution: treat it as instantaneous.
+            if self.params.motor_tau_s < 0.25 * h {
+                for i in 0..4 {
+                    x[13 + i] = omega_cmd[i];
+                }
+            }
+            *x = self
+                .integrator
+                .step(|y| self.derivative(y, &omega_cmd), x, h);
+            // Renormalise the quaternion and keep motor speeds in range.
+            let qn = (x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6]).sqrt();
+            for k in 3..7 {
+                x[k] /= qn;
+            }
+            for i in 0..4 {
+                x[13 + i] = x[13 + i].clamp(self.omega_min, self.omega_max);
+            }
+        }
+        thrust_cmd
     }
 }
 

@@ -83,3 +83,93 @@ pub fn crossing(gate: &GateSpec, a: Vec3, b: Vec3, miss_margin_m: f32) -> Crossi
         Crossing::None
     }
 }
+
+/// Signed distance (m) from `p` to the nearest of the gate's four frame
+/// boxes (negative inside one) and the nearest point on that box's surface
+/// (parry3d point projection). The planner's keep-out constraints come from
+/// it.
+pub fn frame_distance_m(gate: &GateSpec, p: Vec3) -> (f32, Vec3) {
+    use parry3d::query::PointQuery;
+    let mut best = (f32::INFINITY, p);
+    for b in gate.frame_boxes() {
+        let cuboid = Cuboid::new(b.half_extents);
+        let pose = PPose::from_parts(b.pose.position, b.pose.rotation);
+        let proj = cuboid.project_point(&pose, p, false);
+        let d = proj.point.distance(p);
+        let d = if proj.is_inside { -d } else { d };
+        if d < best.0 {
+            best = (d, proj.point);
+        }
+    }
+    best
+}
+
+/// What one step's segment `p0 → p1` did under the environment's rules: the
+/// one definition of gate passing, lap completion and crashes that
+/// [`crate::RaceVecEnv`] steps with and that other crates (the time-optimal
+/// planner's validation) replay trajectories through.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepJudgement {
+    /// The target gate was passed in this step.
+    pub passed_gate: bool,
+    /// Room left to the opening's edge at the crossing (m), when passed.
+    pub clearance_m: Option<f32>,
+    /// A lap was completed in this step (the last gate of a lap passed).
+    pub lap_completed: bool,
+    /// How the episode ends in this step, if it does.
+    pub end: Option<crate::EpisodeEnd>,
+}
+
+/// Judges the segment `p0 → p1` of a drone that has passed `passed` gates
+/// so far: gate crossing (the target is `passed % n`), then collisions
+/// with the floor, the walls and ceiling and every gate frame (a sphere of
+/// [`crate::DRONE_RADIUS_M`] plus `collision_margin_m`). A crash in the
+/// step that finishes the last lap overrides the finish.
+pub fn judge_segment(
+    track: &crate::Track,
+    gates: &[GateSpec],
+    passed: usize,
+    p0: Vec3,
+    p1: Vec3,
+    miss_margin_m: f32,
+    collision_margin_m: f32,
+) -> StepJudgement {
+    use crate::{DRONE_RADIUS_M, EpisodeEnd};
+    let n = gates.len();
+    let mut out = StepJudgement {
+        passed_gate: false,
+        clearance_m: None,
+        lap_completed: false,
+        end: None,
+    };
+    let target = passed % n;
+    match crossing(&gates[target], p0, p1, miss_margin_m) {
+        Crossing::Passed => {
+            out.passed_gate = true;
+            out.clearance_m = pass_clearance_m(&gates[target], p0, p1, DRONE_RADIUS_M);
+            out.lap_completed = (passed + 1).is_multiple_of(n);
+            if passed + 1 >= track.gates_to_pass() {
+                out.end = Some(EpisodeEnd::Finished);
+            }
+        }
+        Crossing::Backwards => out.end = Some(EpisodeEnd::WrongDirection),
+        Crossing::Missed => out.end = Some(EpisodeEnd::MissedGate),
+        Crossing::None => {}
+    }
+    if out.end.is_none() || out.end == Some(EpisodeEnd::Finished) {
+        let crash = if p1.z - DRONE_RADIUS_M <= track.world_box.min_m[2] {
+            Some(EpisodeEnd::Floor)
+        } else if !track.world_box.contains(p1, DRONE_RADIUS_M) {
+            Some(EpisodeEnd::OutOfBounds)
+        } else {
+            gates
+                .iter()
+                .position(|g| touches_frame(g, p1, DRONE_RADIUS_M + collision_margin_m))
+                .map(EpisodeEnd::GateCollision)
+        };
+        if crash.is_some() {
+            out.end = crash;
+        }
+    }
+    out
+}

@@ -53,7 +53,7 @@ use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::collision::{Crossing, crossing, pass_clearance_m, touches_frame};
+use crate::collision::{judge_segment, touches_frame};
 use crate::error::{RaceError, Result};
 use crate::track::{DRONE_RADIUS_M, Track};
 
@@ -706,44 +706,29 @@ impl Shared {
         let p1 = e.quad.pos_world.as_vec3();
 
         if end.is_none() {
-            let target = e.passed % n;
-            match crossing(&self.gates[target], p0, p1, cfg.miss_margin_m) {
-                Crossing::Passed => {
-                    if let Some(c) = pass_clearance_m(&self.gates[target], p0, p1, DRONE_RADIUS_M) {
-                        e.min_clearance = e.min_clearance.min(c);
-                    }
-                    e.passed += 1;
-                    terms.gate = cfg.reward.gate;
-                    if e.passed.is_multiple_of(n) {
-                        e.lap_times.push(e.time_s);
-                    }
-                    if e.passed >= cfg.track.gates_to_pass() {
-                        end = Some(EpisodeEnd::Finished);
-                    }
-                    // Progress restarts on the new segment.
-                    e.progress_s = self.progress_of(e.passed, p1);
-                    e.prev_pc = None;
+            let j = judge_segment(
+                &cfg.track,
+                &self.gates,
+                e.passed,
+                p0,
+                p1,
+                cfg.miss_margin_m,
+                cfg.collision_margin_m,
+            );
+            if j.passed_gate {
+                if let Some(c) = j.clearance_m {
+                    e.min_clearance = e.min_clearance.min(c);
                 }
-                Crossing::Backwards => end = Some(EpisodeEnd::WrongDirection),
-                Crossing::Missed => end = Some(EpisodeEnd::MissedGate),
-                Crossing::None => {}
+                e.passed += 1;
+                terms.gate = cfg.reward.gate;
+                if j.lap_completed {
+                    e.lap_times.push(e.time_s);
+                }
+                // Progress restarts on the new segment.
+                e.progress_s = self.progress_of(e.passed, p1);
+                e.prev_pc = None;
             }
-        }
-        if end.is_none() || end == Some(EpisodeEnd::Finished) {
-            // Collisions: floor, walls/ceiling, any gate frame.
-            let crash = if p1.z - DRONE_RADIUS_M <= cfg.track.world_box.min_m[2] {
-                Some(EpisodeEnd::Floor)
-            } else if !cfg.track.world_box.contains(p1, DRONE_RADIUS_M) {
-                Some(EpisodeEnd::OutOfBounds)
-            } else {
-                self.gates
-                    .iter()
-                    .position(|g| touches_frame(g, p1, DRONE_RADIUS_M + cfg.collision_margin_m))
-                    .map(EpisodeEnd::GateCollision)
-            };
-            if crash.is_some() {
-                end = crash;
-            }
+            end = j.end;
         }
         if end.is_none() {
             let s = self.progress_of(e.passed, p1);

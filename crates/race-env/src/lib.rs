@@ -9,6 +9,7 @@ pub mod policy;
 pub mod track;
 
 pub use baseline::{BaselineConfig, BaselinePolicy};
+pub use collision::{StepJudgement, judge_segment};
 pub use env::{
     ACTION_DIM, ActionMapping, Disturbances, EnvConfig, EpisodeEnd, EpisodeStats, InitConfig,
     ObsKind, ProgressMode, RaceVecEnv, RewardConfig, RewardTerms, STUDENT_LAYOUT,
