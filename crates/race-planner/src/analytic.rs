@@ -23,8 +23,16 @@ pub fn straight_line_min_time_s(
     if k < 1e-12 {
         return Some((2.0 * distance_m / ah).sqrt());
     }
-    let x = |t: f64| ah / k * t - ah / (k * k) * (1.0 - (-k * t).exp());
-    let v = |t: f64| ah / k * (1.0 - (-k * t).exp());
+    // Series for small k·t, where the closed form cancels catastrophically.
+    let x = |t: f64| {
+        let kt = k * t;
+        if kt < 1e-3 {
+            ah * t * t * (0.5 - kt / 6.0 + kt * kt / 24.0)
+        } else {
+            ah / k * t - ah / (k * k) * (1.0 - (-kt).exp())
+        }
+    };
+    let v = |t: f64| ah * t * (-(-k * t).exp_m1() / (k * t));
     let mut t = (2.0 * distance_m / ah).sqrt();
     for _ in 0..100 {
         let step = (x(t) - distance_m) / v(t).max(1e-12);

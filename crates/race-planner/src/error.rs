@@ -12,12 +12,12 @@ pub enum PlannerError {
         /// What is wrong with it.
         reason: String,
     },
-    /// The airframe cannot fly the problem at all (e.g. thrust-to-weight
-    /// at or below one: it cannot even hover).
-    #[error("infeasible limits for airframe `{airframe}`: {reason}")]
+    /// The limits leave nothing to fly in (e.g. a world box narrower than
+    /// the drone and its margin).
+    #[error("infeasible limits on track `{track}`: {reason}")]
     InfeasibleLimits {
-        /// The airframe's name.
-        airframe: String,
+        /// The track's name.
+        track: String,
         /// Why.
         reason: String,
     },

@@ -259,6 +259,15 @@ fn problem_of(track: &Track, cfg: &PlannerConfig) -> Result<(ShootingProblem, Ve
         .collect();
     let lo = DVec3::from_array(track.world_box.min_m.map(f64::from)) + r;
     let hi = DVec3::from_array(track.world_box.max_m.map(f64::from)) - r;
+    if lo.cmpge(hi).any() {
+        return Err(PlannerError::InfeasibleLimits {
+            track: track.name.clone(),
+            reason: format!(
+                "the world box shrunk by the drone radius and the {:.2} m margin is empty",
+                cfg.margin_m
+            ),
+        });
+    }
     Ok((
         ShootingProblem {
             x_start: Vec::new(),
@@ -641,15 +650,6 @@ pub fn point_mass_lap(
     cfg.validate()?;
     track.validate()?;
     params.validate()?;
-    if params.thrust_to_weight() <= 1.0 {
-        return Err(PlannerError::InfeasibleLimits {
-            airframe: params.name.clone(),
-            reason: format!(
-                "thrust-to-weight {:.2} cannot hover",
-                params.thrust_to_weight()
-            ),
-        });
-    }
     let pm_model = PointMassModel::relaxation_of(params);
     let (mut problem, points) = problem_of(track, cfg)?;
     let s = DVec3::from_array(track.start.position_m.map(f64::from));
