@@ -40,7 +40,8 @@ use vision_racing::cli::Flags;
 use vision_racing::flight::{flight_gif, record_flight};
 use vision_racing::manifest::renderer_label;
 use vision_racing::models::{
-    shipped_student, shipped_student_path, student_from, teacher_of, training_exposure,
+    shipped_student, shipped_student_path, shipped_teacher_path, student_from, teacher_of,
+    training_exposure,
 };
 use vision_racing::plot::report_outputs;
 
@@ -78,9 +79,12 @@ fn main() -> Result<()> {
         ("student", Some(p)) => p.clone(),
         _ => shipped_student_path(&track),
     };
+    // The teacher: `--weights`, else the one the student's manifest names,
+    // else (no student shipped for this track) `models/teacher-<track>`.
     let weights = match (which, &custom) {
         ("teacher", Some(p)) => p.clone(),
-        _ => teacher_of(&student_path, &track),
+        _ if std::path::Path::new(&student_path).exists() => teacher_of(&student_path)?,
+        _ => shipped_teacher_path(&track),
     };
     let baseline = || BaselinePolicy::new(&track, &cfg.env.airframe, Default::default());
     let teacher = || -> Result<Box<dyn Policy>> {

@@ -48,15 +48,18 @@ static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use gate_render::{DistractorConfig, RenderSettings, Renderer, RendererConfig};
 use policy_tcn::MlpActorCritic;
+use quad_dynamics::QuadParams;
 use race_env::{EvalConfig, EvalReport, Policy, Track, evaluate_with_renderer};
+use race_planner::{PlannerConfig, TimeOptimalPlan};
 use serde::Serialize;
 use vision_racing::cli::Flags;
 use vision_racing::manifest::{command_line, git_revision, renderer_label, write_json};
 use vision_racing::models::{
-    shipped_student, shipped_student_path, student_from, teacher_of, training_exposure,
+    shipped_student, shipped_student_path, shipped_teacher_path, student_from, teacher_of,
+    training_exposure,
 };
 use vision_racing::plot::{Panel, Series, line_panels};
 
@@ -80,6 +83,67 @@ struct TrackResults {
     /// Per distractor cell, the success rate at each placement
     /// (`--placements`; empty with one).
     placements: BTreeMap<String, Vec<(u64, f64)>>,
+    /// The minimum-time lap of the track (`race_planner`), Table I's first row.
+    time_optimal: Option<TimeOptimalRef>,
+}
+
+/// The time-optimal reference of one track.
+#[derive(Serialize)]
+struct TimeOptimalRef {
+    /// Minimum lap time (s).
+    lap_time_s: f64,
+    /// The point-mass relaxation's lap (s).
+    point_mass_bound_s: f64,
+    /// The planner's status.
+    solver_status: String,
+    /// Where it came from: the JSON read, or `planned` when computed here.
+    source: String,
+}
+
+/// The minimum-time lap of `track`: read from
+/// `results/time-optimal-<track>.json` (written by the `time_optimal`
+/// example) when it is there and for the default airframe, else planned
+/// now with the default settings and written there.
+fn time_optimal_of(track: &Track) -> Result<TimeOptimalRef> {
+    let path = format!("results/time-optimal-{}.json", track.name);
+    if let Ok(text) = std::fs::read_to_string(&path) {
+        let p: TimeOptimalPlan = serde_json::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("{path} is not a time-optimal plan: {e}"))?;
+        anyhow::ensure!(
+            p.track == track.name && p.airframe == QuadParams::default().name,
+            "{path} is the plan of `{}` for `{}`, not of `{}` for the default airframe",
+            p.track,
+            p.airframe,
+            track.name
+        );
+        return Ok(TimeOptimalRef {
+            lap_time_s: p.lap_time_s,
+            point_mass_bound_s: p.point_mass_bound_s,
+            solver_status: p.solver_status,
+            source: path,
+        });
+    }
+    println!("{}: planning the minimum-time lap (no {path})", track.name);
+    let p = race_planner::plan(track, &QuadParams::default(), &PlannerConfig::default())?;
+    std::fs::create_dir_all("results")?;
+    std::fs::write(&path, serde_json::to_string(&p)?)?;
+    Ok(TimeOptimalRef {
+        lap_time_s: p.lap_time_s,
+        point_mass_bound_s: p.point_mass_bound_s,
+        solver_status: p.solver_status,
+        source: "planned".into(),
+    })
+}
+
+/// The paper's Table I ratios of lap time to its time-optimal reference:
+/// state-based teacher, vision student.
+fn paper_ratios(track: &str) -> Option<(f64, f64)> {
+    match track {
+        "circle" => Some((1.06, 1.06)),
+        "figure8" => Some((1.09, 1.08)),
+        "splits" => Some((1.10, 1.08)),
+        _ => None,
+    }
 }
 
 /// The paper's student success rates, Table II, in the order of the
@@ -261,6 +325,7 @@ fn main() -> Result<()> {
         };
         let mut res = TrackResults {
             renderer: renderer_label(&renderer),
+            time_optimal: Some(time_optimal_of(&track)?),
             ..Default::default()
         };
         let mut student = match &custom {
@@ -273,9 +338,22 @@ fn main() -> Result<()> {
             res.student_path = Some(student_path.clone());
         }
         // Table I compares the student with the teacher it was distilled
-        // from (the default teacher when there is no student manifest).
-        let tpath = teacher_of(&student_path, &track);
-        let mut teacher = MlpActorCritic::load(&tpath).ok();
+        // from, as its manifest names it (which must load); a track without
+        // a student flies `models/teacher-<track>` when there is one.
+        let (tpath, mut teacher) = if student.is_some() {
+            let tpath = teacher_of(&student_path)?;
+            let t = MlpActorCritic::load(&tpath)
+                .with_context(|| format!("loading {tpath}, the teacher of {student_path}"))?;
+            (tpath, Some(t))
+        } else {
+            let tpath = shipped_teacher_path(&track);
+            let t = if std::path::Path::new(&tpath).exists() {
+                Some(MlpActorCritic::load(&tpath).with_context(|| format!("loading {tpath}"))?)
+            } else {
+                None
+            };
+            (tpath, t)
+        };
         res.teacher_path = teacher.as_ref().map(|_| tpath.clone());
         if let Some(t) = teacher.as_mut() {
             res.teacher = Some(evaluate_with_renderer(t, &base, None)?);
@@ -355,23 +433,51 @@ fn main() -> Result<()> {
     writeln!(md)?;
     writeln!(
         md,
-        "## Table I: lap time (s) and success rate\n\n| track | teacher lap | teacher success | student lap | student success |\n|---|---|---|---|---|"
+        "## Table I: lap time (s) and success rate, and the ratio of the lap to the minimum-time lap\n\n| track | teacher lap | teacher success | student lap | student success | teacher / min | student / min |\n|---|---|---|---|---|---|---|"
     )?;
     for (name, r) in &all {
         let t = r.teacher.as_ref();
         let s = r.student.as_ref();
+        let ratio =
+            |e: Option<&EvalReport>| match (e.and_then(|e| e.lap_time_mean_s), &r.time_optimal) {
+                (Some(l), Some(o)) => format!("{:.2}", l / o.lap_time_s),
+                _ => "–".into(),
+            };
+        if let Some(o) = &r.time_optimal {
+            writeln!(
+                md,
+                "| {name} (time-optimal) | {:.2} | – | – | – | 1.00 | 1.00 |",
+                o.lap_time_s
+            )?;
+        }
         writeln!(
             md,
-            "| {name} | {} | {} | {} | {} |",
+            "| {name} | {} | {} | {} | {} | {} | {} |",
             t.map_or("no teacher".into(), lap),
             t.map_or("–".into(), cell),
             s.map_or("no student".into(), lap),
-            s.map_or("–".into(), cell)
+            s.map_or("–".into(), cell),
+            ratio(t),
+            ratio(s)
         )?;
-        if let Some((t, s)) = paper_table1(name) {
-            writeln!(md, "| {name} (paper) | {t} | 1.0 | {s} | 1.0 |")?;
+        if let (Some((t, s)), Some((rt, rs))) = (paper_table1(name), paper_ratios(name)) {
+            writeln!(
+                md,
+                "| {name} (paper) | {t} | 1.0 | {s} | 1.0 | {rt:.2} | {rs:.2} |"
+            )?;
         }
     }
+    writeln!(
+        md,
+        "\nMinimum-time laps: `race_planner` (full quadrotor model of the `agile_flight` airframe, motor lag and body-rate limits, frames avoided, the env's lap rule), from `cargo run --release --example time_optimal -- --track <track>`; the point-mass relaxation's lap (a lower bound) beside: {}.",
+        all.iter()
+            .filter_map(|(n, r)| r.time_optimal.as_ref().map(|o| format!(
+                "{n} {:.3} s (bound {:.3} s, {})",
+                o.lap_time_s, o.point_mass_bound_s, o.solver_status
+            )))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )?;
     writeln!(
         md,
         "\nClosest gate pass, clean runs (m to spare between the 0.15 m drone and the opening's edge; smallest over the episodes / mean of each episode's closest):\n"

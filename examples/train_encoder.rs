@@ -54,7 +54,7 @@ struct Manifest {
 }
 
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["data", "epochs", "batch", "seed", "no-byol", "out"])?;
+    let flags = Flags::parse(&["data", "epochs", "batch", "seed", "no-byol", "out", "force"])?;
     let data_dir = flags.get("data").unwrap_or("data/encoder").to_string();
     let epochs: usize = flags.parse_or("epochs", 6)?;
     let seed: u64 = flags.parse_or("seed", 0)?;
@@ -64,6 +64,7 @@ fn main() -> Result<()> {
     } else {
         "models/encoder-nobyol.safetensors".into()
     });
+    vision_racing::cli::check_checkpoint_out(&out, flags.has("force"))?;
     let cfg = TrainConfig {
         batch: flags.parse_or("batch", 64)?,
         byol_weight: if byol { 1.0 } else { 0.0 },

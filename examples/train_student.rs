@@ -160,6 +160,7 @@ fn main() -> Result<()> {
         "teacher",
         "seed",
         "out",
+        "force",
         "augment",
         "takeover",
         "lr-final",
@@ -220,6 +221,7 @@ fn main() -> Result<()> {
         .get("out")
         .map(String::from)
         .unwrap_or(format!("models/student-{}{suffix}.safetensors", track.name));
+    vision_racing::cli::check_checkpoint_out(&out, flags.has("force"))?;
     let teacher = MlpActorCritic::load(&teacher_path).with_context(|| {
         format!(
             "no teacher for `{}` ({teacher_path}); train it with train_teacher",

@@ -74,6 +74,7 @@ fn main() -> Result<()> {
         "collision-margin",
         "init",
         "out",
+        "force",
         "patience",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
@@ -81,6 +82,7 @@ fn main() -> Result<()> {
     let seed: u64 = flags.parse_or("seed", 0)?;
     let n_envs: usize = flags.parse_or("envs", 128)?;
     let eval_every: usize = flags.parse_or("eval-every", 10)?;
+    anyhow::ensure!(eval_every >= 1, "--eval-every must be at least 1 (got 0)");
     // 0: run all `--steps`.
     let patience: usize = flags.parse_or("patience", 0)?;
     let perception = !flags.has("no-perception");
@@ -89,6 +91,7 @@ fn main() -> Result<()> {
         .get("out")
         .map(String::from)
         .unwrap_or(format!("models/teacher-{}{suffix}.safetensors", track.name));
+    vision_racing::cli::check_checkpoint_out(&out, flags.has("force"))?;
     let manifest_path = out.replace(".safetensors", "-manifest.json");
 
     let mut env_cfg = EnvConfig::for_track(track.clone());

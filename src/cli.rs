@@ -2,7 +2,11 @@
 
 use anyhow::{Context, Result, bail};
 
-/// Command-line flags of an example: `--name value` pairs and bare `--switch`es.
+/// The flags of the examples that take no value; every other flag needs one.
+pub const SWITCHES: [&str; 5] = ["quick", "no-byol", "no-gif", "no-perception", "force"];
+
+/// Command-line flags of an example: `--name value` pairs and bare `--switch`es
+/// (the names in [`SWITCHES`]).
 #[derive(Clone, Debug, Default)]
 pub struct Flags {
     pairs: Vec<(String, Option<String>)>,
@@ -39,6 +43,18 @@ impl Flags {
                 );
             }
             let value = args.get(i + 1).filter(|v| !v.starts_with("--")).cloned();
+            if value.is_none() && !SWITCHES.contains(&name) {
+                bail!(
+                    "flag `--{name}` needs a value (e.g. `--{name} VALUE`); {}",
+                    match args.get(i + 1) {
+                        Some(next) => format!("it was followed by `{next}`"),
+                        None => "it was the last argument".to_string(),
+                    }
+                );
+            }
+            if value.is_some() && SWITCHES.contains(&name) {
+                bail!("`--{name}` is a switch and takes no value (got `{}`)", args[i + 1]);
+            }
             i += if value.is_some() { 2 } else { 1 };
             pairs.push((name.to_string(), value));
         }
@@ -74,6 +90,37 @@ impl Flags {
     }
 }
 
+/// Checks a training run's checkpoint path before any work starts: it must
+/// end in `.safetensors` (the config and manifest beside it are named after
+/// it, so another name would make the manifest overwrite the weights), its
+/// directory must be writable, and it must not replace an existing
+/// checkpoint unless `force` (`--force`).
+pub fn check_checkpoint_out(path: &str, force: bool) -> Result<()> {
+    if !path.ends_with(".safetensors") {
+        bail!(
+            "--out `{path}` must end in `.safetensors` (its config and manifest are written beside it as `<stem>.json` and `<stem>-manifest.json`)"
+        );
+    }
+    let p = std::path::Path::new(path);
+    if p.exists() && !force {
+        bail!(
+            "--out `{path}` exists: pass another --out, or --force to overwrite it (it may be a shipped model)"
+        );
+    }
+    let dir = match p.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => std::path::PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&dir)
+        .with_context(|| format!("creating the output directory `{}`", dir.display()))?;
+    let probe = dir.join(format!(".write-probe-{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("output directory `{}` is not writable", dir.display()))?;
+    std::fs::remove_file(&probe)
+        .with_context(|| format!("removing the probe file `{}`", probe.display()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -91,5 +138,44 @@ mod tests {
         assert_eq!(f.parse_or("steps", 7u64).unwrap(), 7);
         let e = Flags::parse_from(["--bogus".to_string()], &["track"]).unwrap_err();
         assert!(e.to_string().contains("--bogus"));
+    }
+
+    #[test]
+    fn checkpoint_outputs_are_checked_before_work() {
+        let dir = std::env::temp_dir().join(format!("vr-out-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let bare = dir.join("teacher").to_string_lossy().into_owned();
+        let e = check_checkpoint_out(&bare, false).unwrap_err();
+        assert!(e.to_string().contains(".safetensors"), "{e}");
+        let existing = dir.join("t.safetensors");
+        std::fs::write(&existing, b"x").unwrap();
+        let existing = existing.to_string_lossy().into_owned();
+        let e = check_checkpoint_out(&existing, false).unwrap_err();
+        assert!(e.to_string().contains("--force"), "{e}");
+        check_checkpoint_out(&existing, true).unwrap();
+        let fresh = dir.join("sub/new.safetensors").to_string_lossy().into_owned();
+        check_checkpoint_out(&fresh, false).unwrap();
+        // A directory that cannot be created names itself.
+        let blocked = format!("{existing}/x/y.safetensors");
+        let e = check_checkpoint_out(&blocked, false).unwrap_err();
+        assert!(format!("{e:#}").contains(&existing), "{e:#}");
+    }
+
+    #[test]
+    fn a_flag_without_its_value_is_an_error_not_the_default() {
+        // `race --weights --policy teacher` must not fly the default weights.
+        let e = Flags::parse_from(
+            ["--weights", "--policy", "teacher"].map(String::from),
+            &["weights", "policy"],
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("--weights") && e.to_string().contains("needs a value"), "{e}");
+        let e = Flags::parse_from(["--seed".to_string()], &["seed"]).unwrap_err();
+        assert!(e.to_string().contains("last argument"), "{e}");
+        let e = Flags::parse_from(["--quick", "3"].map(String::from), &["quick"]).unwrap_err();
+        assert!(e.to_string().contains("switch"), "{e}");
+        // Negative numbers are values.
+        let f = Flags::parse_from(["--hue", "-0.5"].map(String::from), &["hue"]).unwrap();
+        assert_eq!(f.parse_or("hue", 0.0f32).unwrap(), -0.5);
     }
 }

@@ -39,14 +39,35 @@ fn manifest_of(path: &str) -> (String, Option<serde_json::Value>) {
     (manifest, json)
 }
 
+/// The parent `field` (`encoder`, `teacher`) that the manifest of the
+/// student checkpoint at `path` names. A checkpoint whose path does not end
+/// in `.safetensors`, a manifest that is missing, unreadable, not a JSON
+/// object, or without that field is an error naming the manifest: a
+/// student is never paired with a guessed parent.
+pub fn parent_of(path: &str, field: &str) -> Result<String> {
+    anyhow::ensure!(
+        path.ends_with(".safetensors"),
+        "student checkpoint `{path}` does not end in `.safetensors`: its manifest (which names its {field}) cannot be found"
+    );
+    let manifest = path.replace(".safetensors", "-manifest.json");
+    let text = std::fs::read_to_string(&manifest).with_context(|| {
+        format!(
+            "reading the manifest `{manifest}` of student `{path}` (it names the student's {field})"
+        )
+    })?;
+    let json: serde_json::Value = serde_json::from_str(&text)
+        .with_context(|| format!("manifest `{manifest}` is not valid JSON"))?;
+    json.get(field)
+        .and_then(|v| v.as_str())
+        .map(String::from)
+        .with_context(|| format!("manifest `{manifest}` names no `{field}` (a string): the student's {field} is unknown"))
+}
+
 /// The vision student checkpoint at `path` with the encoder its manifest
-/// (`<path stem>-manifest.json`) names (`models/encoder.safetensors` when
-/// the manifest says nothing), and a description of what was loaded.
+/// (`<path stem>-manifest.json`) names, and a description of what was
+/// loaded. The manifest must name the encoder ([`parent_of`]).
 pub fn student_from(path: &str) -> Result<(VisionStudent, String)> {
-    let enc_path = manifest_of(path)
-        .1
-        .and_then(|v| v["encoder"].as_str().map(String::from))
-        .unwrap_or_else(|| "models/encoder.safetensors".into());
+    let enc_path = parent_of(path, "encoder")?;
     let tcn = TcnStudent::load(path).with_context(|| format!("loading {path}"))?;
     let encoder = Encoder::load(&enc_path).with_context(|| format!("loading {enc_path}"))?;
     let what = format!("vision student from {path} (encoder {enc_path})");
@@ -54,12 +75,9 @@ pub fn student_from(path: &str) -> Result<(VisionStudent, String)> {
 }
 
 /// The teacher the student at `path` was distilled from, as its manifest
-/// names it (`models/teacher-<track>.safetensors` when it says nothing).
-pub fn teacher_of(path: &str, track: &Track) -> String {
-    manifest_of(path)
-        .1
-        .and_then(|v| v["teacher"].as_str().map(String::from))
-        .unwrap_or_else(|| shipped_teacher_path(track))
+/// names it ([`parent_of`]); an error when the manifest does not.
+pub fn teacher_of(path: &str) -> Result<String> {
+    parent_of(path, "teacher")
 }
 
 /// What the student at `path` saw in training of the disturbances the
@@ -114,8 +132,7 @@ pub fn training_exposure(path: &str) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{teacher_of, training_exposure};
-    use race_env::Track;
+    use super::{student_from, teacher_of, training_exposure};
 
     fn with_manifest(name: &str, json: &str) -> String {
         let dir = std::env::temp_dir().join(format!("vr-exposure-{}", std::process::id()));
@@ -167,13 +184,29 @@ mod tests {
     #[test]
     fn the_manifest_names_the_students_teacher() {
         let named = with_manifest("named", r#"{"teacher": "models/teacher-x.safetensors"}"#);
-        assert_eq!(
-            teacher_of(&named, &Track::splits()),
-            "models/teacher-x.safetensors"
-        );
-        assert_eq!(
-            teacher_of("/nonexistent/x.safetensors", &Track::splits()),
-            "models/teacher-splits.safetensors"
-        );
+        assert_eq!(teacher_of(&named).unwrap(), "models/teacher-x.safetensors");
+    }
+
+    #[test]
+    fn a_student_without_a_usable_manifest_is_an_error_not_a_guess() {
+        // Missing manifest.
+        let e = teacher_of("/nonexistent/x.safetensors").unwrap_err();
+        assert!(format!("{e:#}").contains("x-manifest.json"), "{e:#}");
+        let e = student_from("/nonexistent/x.safetensors").err().unwrap();
+        assert!(format!("{e:#}").contains("x-manifest.json"), "{e:#}");
+        // `null`, unreadable JSON, or no field.
+        for (name, json) in [("null", "null"), ("garbage", "{not json"), ("empty", "{}")] {
+            let p = with_manifest(name, json);
+            let e = teacher_of(&p).unwrap_err();
+            assert!(
+                format!("{e:#}").contains(&format!("{name}-manifest.json")),
+                "{e:#}"
+            );
+            let e = student_from(&p).err().unwrap();
+            assert!(format!("{e:#}").contains(&format!("{name}-manifest.json")), "{e:#}");
+        }
+        // A path that does not end in `.safetensors`.
+        let e = student_from("models/student-circle").err().unwrap();
+        assert!(format!("{e:#}").contains(".safetensors"), "{e:#}");
     }
 }

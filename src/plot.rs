@@ -173,6 +173,48 @@ pub fn trajectories_png(
     bounds_min: [f32; 3],
     bounds_max: [f32; 3],
 ) -> Result<()> {
+    views_png(
+        path,
+        title,
+        gates,
+        trajectories,
+        None,
+        bounds_min,
+        bounds_max,
+    )
+}
+
+/// [`trajectories_png`] for one trajectory coloured by `speed` (one value
+/// per point; blue slow, red fast), the range written in the title.
+pub fn speed_trajectory_png(
+    path: impl AsRef<std::path::Path>,
+    title: &str,
+    gates: &[GateDraw],
+    points: &[[f32; 3]],
+    speed: &[f32],
+    bounds_min: [f32; 3],
+    bounds_max: [f32; 3],
+) -> Result<()> {
+    views_png(
+        path,
+        title,
+        gates,
+        &[points.to_vec()],
+        Some(speed),
+        bounds_min,
+        bounds_max,
+    )
+}
+
+fn views_png(
+    path: impl AsRef<std::path::Path>,
+    title: &str,
+    gates: &[GateDraw],
+    trajectories: &[Vec<[f32; 3]>],
+    speed: Option<&[f32]>,
+    bounds_min: [f32; 3],
+    bounds_max: [f32; 3],
+) -> Result<()> {
     ensure_font()?;
     let path = path.as_ref();
     if let Some(dir) = path.parent() {
@@ -202,7 +244,27 @@ pub fn trajectories_png(
             .build_cartesian_2d(lo_a..hi_a, lo_b..hi_b)
             .map_err(|e| anyhow!("{e}"))?;
         chart.configure_mesh().draw().map_err(|e| anyhow!("{e}"))?;
+        if let (Some(v), Some(t)) = (speed, trajectories.first()) {
+            let lo = v.iter().copied().fold(f32::INFINITY, f32::min);
+            let hi = v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            for (w, s) in t.windows(2).zip(v) {
+                let f = ((s - lo) / (hi - lo).max(1e-6)) as f64;
+                let c = HSLColor(0.66 * (1.0 - f), 0.9, 0.45);
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![
+                            (w[0][a] as f64, w[0][b] as f64),
+                            (w[1][a] as f64, w[1][b] as f64),
+                        ],
+                        c.stroke_width(3),
+                    )))
+                    .map_err(|e| anyhow!("{e}"))?;
+            }
+        }
         for (k, t) in trajectories.iter().enumerate() {
+            if speed.is_some() {
+                break;
+            }
             let c = COLORS[k % COLORS.len()].mix(0.7);
             chart
                 .draw_series(LineSeries::new(

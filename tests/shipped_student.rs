@@ -29,10 +29,9 @@ fn check(track: Track, episodes: usize, min_successes: usize) {
         report.failures
     );
     // The teacher it was distilled from, as its manifest names it.
-    let tpath = vision_racing::models::teacher_of(
-        &vision_racing::models::shipped_student_path(&track),
-        &track,
-    );
+    let tpath =
+        vision_racing::models::teacher_of(&vision_racing::models::shipped_student_path(&track))
+            .expect("the shipped student's manifest names its teacher");
     let mut teacher = MlpActorCritic::load(&tpath).expect("the student's teacher");
     let t = evaluate(&mut teacher, &cfg).expect("teacher");
     let (s, t) = (

@@ -11,7 +11,8 @@ fn check(track: Track) {
     use vision_racing::models::{shipped_student_path, shipped_teacher_path, teacher_of};
     let root = env!("CARGO_MANIFEST_DIR");
     let shipped = shipped_teacher_path(&track);
-    let students = teacher_of(&format!("{root}/{}", shipped_student_path(&track)), &track);
+    let students = teacher_of(&format!("{root}/{}", shipped_student_path(&track)))
+        .expect("the shipped student's manifest names its teacher");
     check_one(&track, &format!("{root}/{shipped}"));
     if students != shipped {
         check_one(&track, &format!("{root}/{students}"));

@@ -197,6 +197,29 @@ pub struct DistractorConfig {
     pub seed: u64,
 }
 
+impl DistractorConfig {
+    /// The most distractors of each kind a scene takes (1000; the paper's
+    /// hardest cells have 60).
+    pub const MAX_PER_KIND: usize = 1000;
+
+    /// Errors when either count exceeds [`DistractorConfig::MAX_PER_KIND`]
+    /// (a count near `usize::MAX` would wrap or exhaust memory).
+    pub fn validate(&self) -> Result<()> {
+        for (field, n) in [
+            ("distractors.blue_boxes", self.blue_boxes),
+            ("distractors.random_objects", self.random_objects),
+        ] {
+            if n > Self::MAX_PER_KIND {
+                return Err(RenderError::InvalidConfig {
+                    field,
+                    reason: format!("at most {} per scene, got {n}", Self::MAX_PER_KIND),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Kinds of random distractor objects.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ObjectKind {
@@ -396,7 +419,16 @@ impl Scene {
     /// Replaces the distractors by `cfg.blue_boxes` blue boxes and
     /// `cfg.random_objects` random objects, placed uniformly (seeded) in the
     /// room at least 1.5 m from every gate centre. Gates are never moved.
+    ///
+    /// Counts beyond [`DistractorConfig::MAX_PER_KIND`] are capped there
+    /// (check them with [`DistractorConfig::validate`] first to get an
+    /// error instead).
     pub fn with_distractors(mut self, cfg: &DistractorConfig) -> Self {
+        let cfg = &DistractorConfig {
+            blue_boxes: cfg.blue_boxes.min(DistractorConfig::MAX_PER_KIND),
+            random_objects: cfg.random_objects.min(DistractorConfig::MAX_PER_KIND),
+            seed: cfg.seed,
+        };
         let mut rng = SmallRng::seed_from_u64(cfg.seed ^ 0x5eed_d157_7ac7_0125);
         let (lo, hi) = self.room.bounds();
         let mut out = Vec::with_capacity(cfg.blue_boxes + cfg.random_objects);
@@ -437,9 +469,19 @@ impl Scene {
             };
             let mut pos = Vec3::ZERO;
             for _attempt in 0..50 {
+                // A room under 2 m across leaves no 1 m band from the walls:
+                // place on its centre line there instead of panicking.
+                let mut across = |a: f32, b: f32| {
+                    if b - a > 2.0 {
+                        rng.random_range(a + 1.0..b - 1.0)
+                    } else {
+                        0.5 * (a + b)
+                    }
+                };
+                let (x, y) = (across(lo.x, hi.x), across(lo.y, hi.y));
                 pos = Vec3::new(
-                    rng.random_range(lo.x + 1.0..hi.x - 1.0),
-                    rng.random_range(lo.y + 1.0..hi.y - 1.0),
+                    x,
+                    y,
                     rng.random_range(half.z..(hi.z - 1.0).max(half.z + 0.1)),
                 );
                 if self

@@ -107,3 +107,34 @@ fn bad_poses_batches_and_scenes_are_rejected() {
     // The renderer still works after the errors.
     assert_eq!(r.render(&[good], &s).unwrap().n, 1);
 }
+
+#[test]
+fn distractor_counts_are_bounded_and_small_rooms_do_not_panic() {
+    use gate_render::{DistractorConfig, RoomSpec, Scene};
+    for (boxes, objects) in [(usize::MAX, 1), (1_000_000_000, 0), (0, 1001)] {
+        let cfg = DistractorConfig {
+            blue_boxes: boxes,
+            random_objects: objects,
+            seed: 0,
+        };
+        let e = cfg.validate().unwrap_err();
+        assert!(e.to_string().contains("distractors."), "{e}");
+        // Unchecked, the scene caps them rather than wrapping or
+        // exhausting memory.
+        let scene = Scene::default().with_distractors(&cfg);
+        assert!(scene.distractors.len() <= 2 * DistractorConfig::MAX_PER_KIND);
+    }
+    assert!(DistractorConfig { blue_boxes: 60, random_objects: 60, seed: 1 }.validate().is_ok());
+    // A room 1.5 m wide: placement falls back to the centre line.
+    let mut scene = Scene::default();
+    scene.room = RoomSpec {
+        size_m: [1.5, 1.5, 3.0],
+        floor_center_m: [0.0, 0.0],
+    };
+    let scene = scene.with_distractors(&DistractorConfig {
+        blue_boxes: 1,
+        random_objects: 1,
+        seed: 0,
+    });
+    assert_eq!(scene.distractors.len(), 2);
+}

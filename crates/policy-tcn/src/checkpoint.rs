@@ -20,7 +20,31 @@ fn io(p: &Path, e: impl std::fmt::Display) -> PolicyError {
     }
 }
 
-/// Writes `varmap` and `norm` to `path` and `cfg` to `path.json`.
+/// Errors when `t` holds a non-finite value (or, with `non_negative`, a
+/// negative one).
+pub(crate) fn check_finite(t: &Tensor, name: &str, path: &Path, non_negative: bool) -> Result<()> {
+    let v = t.flatten_all()?.to_dtype(DType::F64)?.to_vec1::<f64>()?;
+    let bad = v.iter().filter(|x| !x.is_finite()).count();
+    if bad > 0 {
+        return Err(PolicyError::NonFiniteTensor {
+            name: name.into(),
+            path: path.display().to_string(),
+            what: format!("holds {bad} non-finite values"),
+        });
+    }
+    if non_negative && let Some(x) = v.iter().find(|x| **x < 0.0) {
+        return Err(PolicyError::NonFiniteTensor {
+            name: name.into(),
+            path: path.display().to_string(),
+            what: format!("holds a negative variance ({x})"),
+        });
+    }
+    Ok(())
+}
+
+/// Writes `varmap` and `norm` to `path` and `cfg` to `path.json`; a model
+/// with a non-finite weight or statistic is an error and nothing is
+/// written.
 pub(crate) fn save(
     path: &Path,
     varmap: &VarMap,
@@ -42,6 +66,11 @@ pub(crate) fn save(
     }
     for (name, t) in norm.to_tensors(device)? {
         tensors.insert(name, t);
+    }
+    let mut names: Vec<&String> = tensors.keys().collect();
+    names.sort();
+    for name in names {
+        check_finite(&tensors[name], name, path, name == "obs_norm.var")?;
     }
     candle_core::safetensors::save(&tensors, path)?;
     let json = serde_json::to_string_pretty(cfg).map_err(|e| PolicyError::Config(e.to_string()))?;
@@ -87,7 +116,17 @@ pub(crate) fn load_into(
                     got: t.dims().to_vec(),
                 });
             }
+            check_finite(t, name, path, false)?;
             var.set(&t.to_dtype(DType::F32)?)?;
+        }
+    }
+    for (name, non_negative) in [
+        ("obs_norm.mean", false),
+        ("obs_norm.var", true),
+        ("obs_norm.count", true),
+    ] {
+        if let Some(t) = tensors.get(name) {
+            check_finite(t, name, path, non_negative)?;
         }
     }
     RunningNorm::from_tensors(&tensors, norm_dim, path)

@@ -19,6 +19,17 @@ pub enum PolicyError {
         /// What was given.
         got: String,
     },
+    /// A tensor holds NaN or an infinite value (or a normaliser variance is
+    /// negative): loading or saving it would fly a broken model.
+    #[error("tensor `{name}` of `{path}` {what}")]
+    NonFiniteTensor {
+        /// Tensor name.
+        name: String,
+        /// The file.
+        path: String,
+        /// What is wrong (e.g. `holds 3 non-finite values`).
+        what: String,
+    },
     /// A checkpoint lacks a tensor the model needs.
     #[error("checkpoint `{path}` has no tensor `{name}`")]
     MissingTensor {

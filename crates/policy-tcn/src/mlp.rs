@@ -64,6 +64,9 @@ pub struct MlpConfig {
     /// Initial bias of the mean head, e.g. the hover action so the untrained
     /// policy neither climbs nor falls; `None` means zeros (default: None).
     pub init_action_bias: Option<Vec<f32>>,
+    /// Seed of the weight initialisation: the same seed gives the same
+    /// initial weights on every run (default: 0).
+    pub init_seed: u64,
 }
 
 impl Default for MlpConfig {
@@ -76,6 +79,7 @@ impl Default for MlpConfig {
             init_log_std: -0.5,
             init_log_std_per_dim: None,
             init_action_bias: None,
+            init_seed: 0,
         }
     }
 }
@@ -113,11 +117,63 @@ impl std::fmt::Debug for MlpActorCritic {
     }
 }
 
-fn trunk(vb: &VarBuilder, prefix: &str, input: usize, hidden: &[usize]) -> Result<Vec<Linear>> {
+/// A linear layer `d_in → d_out` named `prefix`, initialised from `rng` as
+/// `candle_nn::linear` does (weights Kaiming-normal for ReLU, std
+/// `√(2/d_in)`; biases uniform in `±1/√d_in`), but reproducibly: candle's
+/// own initialisation draws from an unseeded generator.
+fn seeded_linear(
+    varmap: &VarMap,
+    vb: &VarBuilder,
+    d_in: usize,
+    d_out: usize,
+    prefix: &str,
+    rng: &mut rand::rngs::SmallRng,
+) -> Result<Linear> {
+    use rand::Rng;
+    let w_name = format!("{prefix}.weight");
+    let b_name = format!("{prefix}.bias");
+    vb.get_with_hints((d_out, d_in), &w_name, candle_nn::Init::Const(0.0))?;
+    vb.get_with_hints(d_out, &b_name, candle_nn::Init::Const(0.0))?;
+    let std = (2.0 / d_in as f64).sqrt();
+    let bound = 1.0 / (d_in as f64).sqrt();
+    // Box–Muller from the seeded generator.
+    let w: Vec<f32> = (0..d_in * d_out)
+        .map(|_| {
+            let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
+            let u2: f64 = rng.random();
+            (std * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+        })
+        .collect();
+    let b: Vec<f32> = (0..d_out)
+        .map(|_| rng.random_range(-bound..bound) as f32)
+        .collect();
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?;
+    let get = |name: &str| {
+        data.get(name)
+            .cloned()
+            .ok_or_else(|| PolicyError::Config(format!("{name} missing")))
+    };
+    let (wv, bv) = (get(&w_name)?, get(&b_name)?);
+    wv.set(&Tensor::from_vec(w, (d_out, d_in), &Device::Cpu)?)?;
+    bv.set(&Tensor::from_vec(b, d_out, &Device::Cpu)?)?;
+    Ok(Linear::new(wv.as_tensor().clone(), Some(bv.as_tensor().clone())))
+}
+
+fn trunk(
+    varmap: &VarMap,
+    vb: &VarBuilder,
+    prefix: &str,
+    input: usize,
+    hidden: &[usize],
+    rng: &mut rand::rngs::SmallRng,
+) -> Result<Vec<Linear>> {
     let mut layers = Vec::new();
     let mut d = input;
     for (i, &h) in hidden.iter().enumerate() {
-        layers.push(candle_nn::linear(d, h, vb.pp(format!("{prefix}.{i}")))?);
+        layers.push(seeded_linear(varmap, vb, d, h, &format!("{prefix}.{i}"), rng)?);
         d = h;
     }
     Ok(layers)
@@ -139,7 +195,8 @@ impl MlpActorCritic {
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
         let last = *cfg.hidden.last().unwrap_or(&1);
-        let actor = trunk(&vb, "actor", cfg.obs_dim, &cfg.hidden)?;
+        let mut rng = <rand::rngs::SmallRng as rand::SeedableRng>::seed_from_u64(cfg.init_seed);
+        let actor = trunk(&varmap, &vb, "actor", cfg.obs_dim, &cfg.hidden, &mut rng)?;
         // A zero-initialised mean head makes the untrained policy output
         // exactly its bias (e.g. the hover action) whatever the input; ReLU
         // features of normalised observations are O(10), so even a 0.01-std
@@ -184,8 +241,8 @@ impl MlpActorCritic {
             };
             Linear::new(w, Some(b))
         };
-        let critic = trunk(&vb, "critic", cfg.obs_dim, &cfg.hidden)?;
-        let value_head = candle_nn::linear(last, 1, vb.pp("critic.value"))?;
+        let critic = trunk(&varmap, &vb, "critic", cfg.obs_dim, &cfg.hidden, &mut rng)?;
+        let value_head = seeded_linear(&varmap, &vb, last, 1, "critic.value", &mut rng)?;
         let log_std_t = vb.get_with_hints(
             cfg.action_dim,
             "log_std",
@@ -233,9 +290,18 @@ impl MlpActorCritic {
         &self.device
     }
 
-    /// All trainable variables (for an optimiser).
+    /// All trainable variables (for an optimiser), sorted by name so that
+    /// sums over them (the gradient-norm clip) run in the same order on
+    /// every run.
     pub fn vars(&self) -> Vec<Var> {
-        self.varmap.all_vars()
+        match self.varmap.data().lock() {
+            Ok(data) => {
+                let mut named: Vec<(&String, &Var)> = data.iter().collect();
+                named.sort_by(|a, b| a.0.cmp(b.0));
+                named.into_iter().map(|(_, v)| v.clone()).collect()
+            }
+            Err(_) => self.varmap.all_vars(),
+        }
     }
 
     /// The learned log standard deviation `[action_dim]`.

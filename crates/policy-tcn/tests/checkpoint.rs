@@ -118,3 +118,51 @@ fn untrained_policy_outputs_its_initial_bias_and_std() {
     });
     assert!(matches!(bad, Err(PolicyError::Config(_))));
 }
+
+/// Rewrites one tensor of the checkpoint at `path` with `values`.
+fn poison(path: &std::path::Path, name: &str, value: f32) {
+    use candle_core::{Device, Tensor};
+    let mut t = candle_core::safetensors::load(path, &Device::Cpu).unwrap();
+    let old = &t[name];
+    let n = old.elem_count();
+    let mut v = vec![0.5f32; n];
+    v[n - 1] = value;
+    let dtype = old.dtype();
+    let new = Tensor::from_vec(v, old.dims(), &Device::Cpu)
+        .unwrap()
+        .to_dtype(dtype)
+        .unwrap();
+    t.insert(name.to_string(), new);
+    candle_core::safetensors::save(&t, path).unwrap();
+}
+
+#[test]
+fn non_finite_weights_and_negative_variances_do_not_load_or_save() {
+    let dir = std::env::temp_dir().join(format!("policy_tcn_nan_{}", std::process::id()));
+    let m = MlpActorCritic::new(MlpConfig::default()).unwrap();
+    for (name, value, word) in [
+        ("actor.0.weight", f32::NAN, "non-finite"),
+        ("log_std", f32::INFINITY, "non-finite"),
+        ("obs_norm.var", f32::NAN, "non-finite"),
+        ("obs_norm.var", -1.0, "negative"),
+    ] {
+        let path = dir.join("t.safetensors");
+        m.save(&path).unwrap();
+        poison(&path, name, value);
+        let e = MlpActorCritic::load(&path).unwrap_err();
+        assert!(
+            matches!(&e, PolicyError::NonFiniteTensor { name: n, .. } if n == name),
+            "{name}: {e}"
+        );
+        assert!(e.to_string().contains(word), "{e}");
+    }
+    // A model whose weights went NaN in training is not saved.
+    let bad = MlpActorCritic::new(MlpConfig::default()).unwrap();
+    let v = bad.vars()[0].clone();
+    v.set(&(v.as_tensor() * f64::NAN).unwrap()).unwrap();
+    let path = dir.join("nan.safetensors");
+    let e = bad.save(&path).unwrap_err();
+    assert!(matches!(e, PolicyError::NonFiniteTensor { .. }), "{e}");
+    assert!(!path.exists(), "nothing written");
+    std::fs::remove_dir_all(&dir).ok();
+}

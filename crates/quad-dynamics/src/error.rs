@@ -43,6 +43,18 @@ pub enum QuadError {
         /// The control step that was attempted.
         dt_s: f64,
     },
+    /// One control step would take more than the sub-step limit.
+    #[error(
+        "time step {dt_s} s needs more than {limit} sub-steps of {max_substep_s} s: split it into shorter steps"
+    )]
+    TooManySubsteps {
+        /// The time step given.
+        dt_s: f64,
+        /// The airframe's largest sub-step.
+        max_substep_s: f64,
+        /// The limit ([`crate::model::MAX_SUBSTEPS`]).
+        limit: usize,
+    },
     /// The control time step is not positive and finite.
     #[error("invalid time step {dt_s} s: must be positive and finite")]
     InvalidTimeStep {

@@ -10,7 +10,7 @@ pub mod params;
 pub use controller::{PositionController, PositionControllerConfig, Reference};
 pub use error::{QuadError, Result};
 pub use integrator::Integrator;
-pub use model::{Command, QuadModel, QuadState, STATE_DIM, StateVector, StepOutput};
+pub use model::{Command, MAX_SUBSTEPS, QuadModel, QuadState, STATE_DIM, StateVector, StepOutput};
 pub use params::{GRAVITY_M_S2, QuadParams};
 
 /// A quadrotor: a shared model and its own state. The convenient handle for

@@ -31,6 +31,11 @@ use crate::error::{QuadError, Result};
 use crate::integrator::Integrator;
 use crate::params::{GRAVITY_M_S2, QuadParams};
 
+/// Most integration sub-steps one call to [`QuadModel::step`] takes
+/// (100 000: 250 s of flight at the default 2.5 ms sub-step); a longer step
+/// is a [`QuadError::TooManySubsteps`], not a hang.
+pub const MAX_SUBSTEPS: usize = 100_000;
+
 /// Length of the flat state vector used by the integrators.
 pub const STATE_DIM: usize = 17;
 
@@ -491,6 +496,7 @@ impl QuadModel {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return Err(QuadError::InvalidTimeStep { dt_s });
         }
+        self.check_substeps(dt_s)?;
         cmd.check_finite()?;
         if let Some(field) = state.first_non_finite() {
             return Err(QuadError::NonFiniteInitialState { field });
@@ -549,6 +555,7 @@ impl QuadModel {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return Err(QuadError::InvalidTimeStep { dt_s });
         }
+        self.check_substeps(dt_s)?;
         for (i, f) in rotor_thrust_cmd_n.iter().enumerate() {
             if !f.is_finite() {
                 return Err(QuadError::NonFiniteCommand {
@@ -570,6 +577,20 @@ impl QuadModel {
             return Err(QuadError::NonFiniteState { field, dt_s });
         }
         Ok(y)
+    }
+
+    /// Errors when one step of `dt_s` would take more than
+    /// [`MAX_SUBSTEPS`] sub-steps (a step of hours, or a runaway time step).
+    fn check_substeps(&self, dt_s: f64) -> Result<()> {
+        let n = (dt_s / self.params.max_substep_s).ceil();
+        if n > MAX_SUBSTEPS as f64 {
+            return Err(QuadError::TooManySubsteps {
+                dt_s,
+                max_substep_s: self.params.max_substep_s,
+                limit: MAX_SUBSTEPS,
+            });
+        }
+        Ok(())
     }
 
     /// Integrates `x` over `dt_s` in sub-steps of at most `max_substep_s`,

@@ -342,11 +342,14 @@ impl QuadParams {
                 format!("must be positive and finite, got {:?}", self.rate_gain),
             );
         }
-        if !(self.max_substep_s.is_finite() && self.max_substep_s > 0.0) {
-            return bad(
-                "max_substep_s",
-                format!("must be positive and finite, got {}", self.max_substep_s),
-            );
+        if !(self.max_substep_s.is_finite() && (1e-5..=0.1).contains(&self.max_substep_s)) {
+            return Err(QuadError::InvalidParams {
+                field: "max_substep_s",
+                reason: format!(
+                    "must be between 1e-5 and 0.1 s (RK4 sub-step), got {}",
+                    self.max_substep_s
+                ),
+            });
         }
         let det = self.allocation().determinant();
         let scale = self.kappa_m

@@ -185,3 +185,37 @@ fn out_of_limit_commands_are_clamped_and_reported() {
     let (lo, hi) = model.rotor_thrust_range_n();
     assert!(out.rotor_thrust_cmd_n.iter().all(|t| *t >= lo && *t <= hi));
 }
+
+#[test]
+fn huge_time_steps_are_a_typed_error_not_a_hang() {
+    let model = QuadModel::new(QuadParams::agile_flight()).unwrap();
+    let start = model.hover_state(DVec3::new(0.0, 0.0, 5.0), 0.0);
+    for dt in [1e7, 1e300] {
+        let mut s = start;
+        let e = model.step(&mut s, &model.hover_command(), dt).unwrap_err();
+        assert!(
+            matches!(e, quad_dynamics::QuadError::TooManySubsteps { .. }),
+            "{dt}: {e}"
+        );
+        assert_eq!(s, start, "the state is left untouched");
+        let e = model
+            .step_rotor_thrusts(&start.to_vector(), [2.0; 4], dt)
+            .unwrap_err();
+        assert!(matches!(e, quad_dynamics::QuadError::TooManySubsteps { .. }));
+    }
+    // The longest step allowed still runs.
+    let mut s = start;
+    model.step(&mut s, &model.hover_command(), 0.5).unwrap();
+}
+
+#[test]
+fn a_vanishing_sub_step_is_rejected_by_validation() {
+    for bad in [1e-12, 0.0, 0.5, f64::NAN] {
+        let p = QuadParams {
+            max_substep_s: bad,
+            ..QuadParams::agile_flight()
+        };
+        let e = QuadModel::new(p).unwrap_err();
+        assert!(e.to_string().contains("max_substep_s"), "{bad}: {e}");
+    }
+}

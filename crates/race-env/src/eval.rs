@@ -222,6 +222,7 @@ pub fn evaluate_with_renderer(
     env_cfg.init.along_track_prob = 0.0;
     env_cfg.init.after_gate_prob = 0.0;
     let n = cfg.episodes;
+    cfg.distractors.validate()?;
     let mut env = RaceVecEnv::new(env_cfg, n, cfg.seed)?;
     if policy.needs_images() {
         let r = renderer.as_deref_mut().ok_or_else(|| RaceError::Policy {

@@ -66,4 +66,11 @@ fn bad_tracks_are_rejected_with_the_field_named() {
         Track::built_in("monaco"),
         Err(RaceError::UnknownTrack { .. })
     ));
+    // A name that is neither built in nor a file lists the built-in names.
+    let e = Track::load("nosuch").unwrap_err();
+    assert!(matches!(e, RaceError::UnknownTrack { .. }), "{e}");
+    assert!(e.to_string().contains("circle, figure8, splits"), "{e}");
+    // A missing `.toml` path is still an I/O error naming the file.
+    let e = Track::load("/nonexistent/track.toml").unwrap_err();
+    assert!(e.to_string().contains("/nonexistent/track.toml"), "{e}");
 }
