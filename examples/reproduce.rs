@@ -205,8 +205,7 @@ fn lap(r: &EvalReport) -> String {
 
 fn main() -> Result<()> {
     let flags = Flags::parse(&["quick", "tracks", "seed", "student", "placements"])?;
-    let placements: u64 = flags.parse_or("placements", 1)?;
-    anyhow::ensure!(placements >= 1, "--placements must be at least 1");
+    let placements: u64 = flags.parse_at_least("placements", 1, 1)?;
     let quick = flags.has("quick");
     let seed: u64 = flags.parse_or("seed", 0)?;
     let episodes = if quick { 3 } else { 10 };
@@ -216,6 +215,10 @@ fn main() -> Result<()> {
         .split(',')
         .map(String::from)
         .collect();
+    // Every track loads before any work starts.
+    for name in &tracks {
+        Track::load(name).with_context(|| format!("--tracks entry `{name}`"))?;
+    }
     let custom = flags.get("student").map(String::from);
     if custom.is_some() && tracks.len() != 1 {
         anyhow::bail!("--student needs exactly one track in --tracks, got {tracks:?}");

@@ -31,7 +31,7 @@ use rand::rngs::SmallRng;
 use rand::seq::SliceRandom;
 use serde::Serialize;
 use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision, write_json};
+use vision_racing::manifest::{command_line, git_revision};
 
 #[derive(Serialize)]
 struct Manifest {
@@ -118,7 +118,9 @@ fn main() -> Result<()> {
         .and_then(|s| s.to_str())
         .unwrap_or("encoder");
     let csv_path = format!("results/train_{stem}.csv");
-    let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path)?);
+    let mut csv = std::io::BufWriter::new(
+        std::fs::File::create(&csv_path).with_context(|| format!("creating {csv_path}"))?,
+    );
     writeln!(
         csv,
         "epoch,steps,loss,detection,objectness,boxes,corners,byol,tau,ap50,precision,recall,corner_error_px,images_per_s,wall_s"
@@ -211,7 +213,6 @@ fn main() -> Result<()> {
         } else {
             bar.println(line);
         }
-        trainer.encoder().save(&out)?;
         let manifest = Manifest {
             command: command_line(),
             seed,
@@ -227,7 +228,9 @@ fn main() -> Result<()> {
             training: cfg.clone(),
             heldout_clean: m,
         };
-        write_json(out.replace(".safetensors", "-manifest.json"), &manifest)?;
+        // Weights, configuration and card in one file, written as one unit.
+        let card = serde_json::to_string_pretty(&manifest)?;
+        trainer.encoder().save_with_card(&out, Some(&card))?;
         last = Some(m);
     }
     bar.finish();

@@ -86,7 +86,7 @@ use policy_tcn::{
 use race_env::{EnvConfig, EvalConfig, EvalReport, Track, evaluate_with_renderer};
 use serde::Serialize;
 use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision, renderer_label, write_json};
+use vision_racing::manifest::{command_line, git_revision, renderer_label};
 
 #[derive(Serialize)]
 struct Manifest {
@@ -184,7 +184,7 @@ fn main() -> Result<()> {
         "box-placements",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
-    let rounds: usize = flags.parse_or("rounds", 10)?;
+    let rounds: usize = flags.parse_at_least("rounds", 10, 1)?;
     let seed: u64 = flags.parse_or("seed", 0)?;
     let lambda: f64 = flags.parse_or("lambda", DaggerConfig::default().lambda)?;
     let enc_path = flags
@@ -323,7 +323,9 @@ fn main() -> Result<()> {
         .trim_start_matches("student-")
         .to_string();
     let csv_path = format!("results/train_student-{out_stem}.csv");
-    let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path)?);
+    let mut csv = std::io::BufWriter::new(
+        std::fs::File::create(&csv_path).with_context(|| format!("creating {csv_path}"))?,
+    );
     writeln!(
         csv,
         "round,beta,samples,action_loss,latent_loss,fresh_action_loss,episodes,finished,teacher_share,disturbed_share,noisy_share,rollout_steps_per_s,eval_successes,eval_lap_time_s,probe_successes,wall_s"
@@ -412,30 +414,28 @@ fn main() -> Result<()> {
             }
         };
         if better {
-            student.tcn.save(&out)?;
             best_round = r;
-            write_json(
-                out.replace(".safetensors", "-manifest.json"),
-                &Manifest {
-                    command: command_line(),
-                    seed,
-                    git_revision: git_revision(),
-                    renderer: renderer_label(&renderer),
-                    track: track.name.clone(),
-                    teacher: teacher_path.clone(),
-                    encoder: enc_path.clone(),
-                    init: flags.get("init").map(String::from),
-                    rounds_done: r + 1,
-                    best_round,
-                    wall_time_s: t0.elapsed().as_secs_f64(),
-                    dagger: dcfg.clone(),
-                    student: tcn_cfg.clone(),
-                    rounds: all.clone(),
-                    evaluation: report.clone(),
-                    select: select.clone(),
-                    probes: probe_reports.clone(),
-                },
-            )?;
+            let card = serde_json::to_string_pretty(&Manifest {
+                command: command_line(),
+                seed,
+                git_revision: git_revision(),
+                renderer: renderer_label(&renderer),
+                track: track.name.clone(),
+                teacher: teacher_path.clone(),
+                encoder: enc_path.clone(),
+                init: flags.get("init").map(String::from),
+                rounds_done: r + 1,
+                best_round,
+                wall_time_s: t0.elapsed().as_secs_f64(),
+                dagger: dcfg.clone(),
+                student: tcn_cfg.clone(),
+                rounds: all.clone(),
+                evaluation: report.clone(),
+                select: select.clone(),
+                probes: probe_reports.clone(),
+            })?;
+            // Weights, configuration and card in one file, written as one unit.
+            student.tcn.save_with_card(&out, Some(&card))?;
             best = Some((report, probe_ok));
         }
     }

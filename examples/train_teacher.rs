@@ -23,7 +23,9 @@
 //! checkpoint succeeds 10/10 and N evaluations in a row have not bettered
 //! it (default 0: run all `--steps`; the learning rate still anneals over
 //! `--steps`). Per-iteration metrics go to
-//! `results/train_teacher-<track>.csv`. On this 2-core machine one million
+//! `results/train_teacher-<track>.csv` (with `--out X.safetensors`, to
+//! `X-train.csv`). An existing checkpoint (a shipped model) is never
+//! overwritten without `--force`. On this 2-core machine one million
 //! env steps take about a minute.
 
 use std::time::Instant;
@@ -40,7 +42,7 @@ use race_env::{
 };
 use serde::Serialize;
 use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision, write_json};
+use vision_racing::manifest::{command_line, git_revision};
 
 #[derive(Serialize)]
 struct Manifest {
@@ -78,11 +80,10 @@ fn main() -> Result<()> {
         "patience",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
-    let steps: u64 = flags.parse_or("steps", 20_000_000)?;
+    let steps: u64 = flags.parse_at_least("steps", 20_000_000, 1)?;
     let seed: u64 = flags.parse_or("seed", 0)?;
-    let n_envs: usize = flags.parse_or("envs", 128)?;
-    let eval_every: usize = flags.parse_or("eval-every", 10)?;
-    anyhow::ensure!(eval_every >= 1, "--eval-every must be at least 1 (got 0)");
+    let n_envs: usize = flags.parse_at_least("envs", 128, 1)?;
+    let eval_every: usize = flags.parse_at_least("eval-every", 10, 1)?;
     // 0: run all `--steps`.
     let patience: usize = flags.parse_or("patience", 0)?;
     let perception = !flags.has("no-perception");
@@ -92,7 +93,6 @@ fn main() -> Result<()> {
         .map(String::from)
         .unwrap_or(format!("models/teacher-{}{suffix}.safetensors", track.name));
     vision_racing::cli::check_checkpoint_out(&out, flags.has("force"))?;
-    let manifest_path = out.replace(".safetensors", "-manifest.json");
 
     let mut env_cfg = EnvConfig::for_track(track.clone());
     env_cfg.init.along_track_prob = 0.5;
@@ -167,8 +167,18 @@ fn main() -> Result<()> {
     );
 
     std::fs::create_dir_all("results")?;
-    let csv_path = format!("results/train_teacher-{}{suffix}.csv", track.name);
-    let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path)?);
+    // The training log follows `--out` (beside it); the default run's goes
+    // to `results/`.
+    let csv_path = match flags.get("out") {
+        Some(o) => o.replace(".safetensors", "-train.csv"),
+        None => format!("results/train_teacher-{}{suffix}.csv", track.name),
+    };
+    if let Some(d) = std::path::Path::new(&csv_path).parent() {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let mut csv = std::io::BufWriter::new(
+        std::fs::File::create(&csv_path).with_context(|| format!("creating {csv_path}"))?,
+    );
     let bar = ProgressBar::new(steps);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps {msg}")?
@@ -207,7 +217,6 @@ fn main() -> Result<()> {
                 })
                 .collect();
             if report.better_than(best.as_ref()) {
-                model.save(&out).map_err(ppo::PpoError::Model)?;
                 best_steps = log.env_steps;
                 let manifest = Manifest {
                     command: command_line(),
@@ -225,8 +234,12 @@ fn main() -> Result<()> {
                     evaluation: report.clone(),
                     baseline_lap_time_s: baseline_lap,
                 };
-                write_json(&manifest_path, &manifest)
+                // Weights, configuration and card in one file, written as one unit.
+                let card = serde_json::to_string_pretty(&manifest)
                     .map_err(|e| ppo::PpoError::Io(e.to_string()))?;
+                model
+                    .save_with_card(&out, Some(&card))
+                    .map_err(ppo::PpoError::Model)?;
                 best = Some(report);
                 since_best = 0;
             } else {

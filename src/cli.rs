@@ -53,7 +53,10 @@ impl Flags {
                 );
             }
             if value.is_some() && SWITCHES.contains(&name) {
-                bail!("`--{name}` is a switch and takes no value (got `{}`)", args[i + 1]);
+                bail!(
+                    "`--{name}` is a switch and takes no value (got `{}`)",
+                    args[i + 1]
+                );
             }
             i += if value.is_some() { 2 } else { 1 };
             pairs.push((name.to_string(), value));
@@ -87,6 +90,20 @@ impl Flags {
                 .map_err(|e| anyhow::anyhow!("{e}"))
                 .with_context(|| format!("bad value `{v}` for --{name}")),
         }
+    }
+
+    /// [`Flags::parse_or`] for a count that must be at least `min` (a zero
+    /// divisor, an empty run): a smaller value is an error naming the flag.
+    pub fn parse_at_least<T>(&self, name: &str, default: T, min: T) -> Result<T>
+    where
+        T: std::str::FromStr + PartialOrd + std::fmt::Display + Copy,
+        T::Err: std::fmt::Display,
+    {
+        let v = self.parse_or(name, default)?;
+        if v < min {
+            bail!("--{name} must be at least {min}, got {v}");
+        }
+        Ok(v)
     }
 }
 
@@ -153,12 +170,31 @@ mod tests {
         let e = check_checkpoint_out(&existing, false).unwrap_err();
         assert!(e.to_string().contains("--force"), "{e}");
         check_checkpoint_out(&existing, true).unwrap();
-        let fresh = dir.join("sub/new.safetensors").to_string_lossy().into_owned();
+        let fresh = dir
+            .join("sub/new.safetensors")
+            .to_string_lossy()
+            .into_owned();
         check_checkpoint_out(&fresh, false).unwrap();
         // A directory that cannot be created names itself.
         let blocked = format!("{existing}/x/y.safetensors");
         let e = check_checkpoint_out(&blocked, false).unwrap_err();
         assert!(format!("{e:#}").contains(&existing), "{e:#}");
+    }
+
+    #[test]
+    fn counts_below_their_minimum_are_errors_naming_the_flag() {
+        let f = Flags::parse_from(
+            ["--eval-every", "0"].map(String::from),
+            &["eval-every", "steps"],
+        )
+        .unwrap();
+        let e = f.parse_at_least("eval-every", 10usize, 1).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("--eval-every must be at least 1, got 0"),
+            "{e}"
+        );
+        assert_eq!(f.parse_at_least("steps", 5u64, 1).unwrap(), 5);
     }
 
     #[test]
@@ -169,7 +205,10 @@ mod tests {
             &["weights", "policy"],
         )
         .unwrap_err();
-        assert!(e.to_string().contains("--weights") && e.to_string().contains("needs a value"), "{e}");
+        assert!(
+            e.to_string().contains("--weights") && e.to_string().contains("needs a value"),
+            "{e}"
+        );
         let e = Flags::parse_from(["--seed".to_string()], &["seed"]).unwrap_err();
         assert!(e.to_string().contains("last argument"), "{e}");
         let e = Flags::parse_from(["--quick", "3"].map(String::from), &["quick"]).unwrap_err();
@@ -177,5 +216,20 @@ mod tests {
         // Negative numbers are values.
         let f = Flags::parse_from(["--hue", "-0.5"].map(String::from), &["hue"]).unwrap();
         assert_eq!(f.parse_or("hue", 0.0f32).unwrap(), -0.5);
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn number_parsing_never_panics(value in ".{0,40}", name in "[a-z-]{1,12}") {
+            let args = [format!("--{name}"), value.clone()];
+            if let Ok(f) = Flags::parse_from(args, &[name.as_str()]) {
+                let _ = f.parse_or::<f32>(&name, 0.0);
+                let _ = f.parse_or::<f64>(&name, 0.0);
+                let _ = f.parse_or::<u64>(&name, 0);
+                let _ = f.parse_or::<usize>(&name, 0);
+                let _ = f.parse_at_least::<usize>(&name, 1, 1);
+                let _ = f.parse_or::<i64>(&name, 0);
+            }
+        }
     }
 }

@@ -34,12 +34,12 @@ pub fn renderer_label(renderer: &gate_render::Renderer) -> String {
     format!("{} on {:?}", info.name, info.backend)
 }
 
-/// Writes `value` as pretty JSON to `path` (creating directories).
+/// Writes `value` as pretty JSON to `path` (creating directories) as one
+/// unit: a reader never sees a half-written file; errors name the path.
 pub fn write_json(path: impl AsRef<std::path::Path>, value: &impl Serialize) -> anyhow::Result<()> {
+    use anyhow::Context;
     let path = path.as_ref();
-    if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(d)?;
-    }
-    std::fs::write(path, serde_json::to_string_pretty(value)?)?;
-    Ok(())
+    let text = serde_json::to_string_pretty(value)?;
+    byol_encoder::checkpoint::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
 }

@@ -29,12 +29,14 @@ pub fn shipped_teacher_path(track: &Track) -> String {
     format!("models/teacher-{}.safetensors", track.name)
 }
 
-/// The manifest beside the checkpoint at `path` (`<path stem>-manifest.json`)
-/// and its parsed JSON, `None` when it is missing or unreadable.
+/// The model card of the checkpoint at `path` (embedded in the weights
+/// file; for older checkpoints the `<path stem>-manifest.json` copy) and its
+/// parsed JSON, `None` when there is none or it is unreadable.
 fn manifest_of(path: &str) -> (String, Option<serde_json::Value>) {
     let manifest = path.replace(".safetensors", "-manifest.json");
-    let json = std::fs::read_to_string(&manifest)
+    let json = byol_encoder::checkpoint::read_card_text(std::path::Path::new(path))
         .ok()
+        .flatten()
         .and_then(|t| serde_json::from_str(&t).ok());
     (manifest, json)
 }
@@ -50,17 +52,24 @@ pub fn parent_of(path: &str, field: &str) -> Result<String> {
         "student checkpoint `{path}` does not end in `.safetensors`: its manifest (which names its {field}) cannot be found"
     );
     let manifest = path.replace(".safetensors", "-manifest.json");
-    let text = std::fs::read_to_string(&manifest).with_context(|| {
-        format!(
-            "reading the manifest `{manifest}` of student `{path}` (it names the student's {field})"
-        )
-    })?;
+    let text = byol_encoder::checkpoint::read_card_text(std::path::Path::new(path))
+        .map_err(|(p, e)| anyhow::anyhow!("{}: {e}", p.display()))
+        .with_context(|| {
+            format!(
+                "reading the model card of student `{path}` (embedded or `{manifest}`; it names the student's {field})"
+            )
+        })?
+        .with_context(|| {
+            format!(
+                "student `{path}` has no model card (none embedded, no `{manifest}`): its {field} is unknown"
+            )
+        })?;
     let json: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("manifest `{manifest}` is not valid JSON"))?;
+        .with_context(|| format!("the model card of `{path}` (`{manifest}`) is not valid JSON"))?;
     json.get(field)
         .and_then(|v| v.as_str())
         .map(String::from)
-        .with_context(|| format!("manifest `{manifest}` names no `{field}` (a string): the student's {field} is unknown"))
+        .with_context(|| format!("the model card of `{path}` (`{manifest}`) names no `{field}` (a string): the student's {field} is unknown"))
 }
 
 /// The vision student checkpoint at `path` with the encoder its manifest
@@ -203,7 +212,10 @@ mod tests {
                 "{e:#}"
             );
             let e = student_from(&p).err().unwrap();
-            assert!(format!("{e:#}").contains(&format!("{name}-manifest.json")), "{e:#}");
+            assert!(
+                format!("{e:#}").contains(&format!("{name}-manifest.json")),
+                "{e:#}"
+            );
         }
         // A path that does not end in `.safetensors`.
         let e = student_from("models/student-circle").err().unwrap();

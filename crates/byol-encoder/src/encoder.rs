@@ -368,20 +368,23 @@ impl Encoder {
         self.net.forward(&x)
     }
 
-    /// Saves the weights to `path` (safetensors) and the configuration to
-    /// `path` with extension `json`.
+    /// Saves the encoder to `path` as one unit (safetensors with the
+    /// configuration embedded, see [`crate::checkpoint`]) and a readable
+    /// copy of the configuration to `path` with extension `json`.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        self.save_with_card(path, None)
+    }
+
+    /// [`Encoder::save`] with a model card (JSON) embedded in the same file
+    /// and copied to `<stem>-manifest.json`.
+    pub fn save_with_card(&self, path: impl AsRef<Path>, card_json: Option<&str>) -> Result<()> {
         let path = path.as_ref();
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| EncoderError::io(dir, e))?;
-        }
         let tensors = var_tensors(&self.varmap)?;
-        candle_core::safetensors::save(&tensors, path)?;
+        check_all_finite(&tensors, &path.display().to_string())?;
         let json =
             serde_json::to_string_pretty(&self.net.cfg).map_err(|e| EncoderError::io(path, e))?;
-        let cfg_path = path.with_extension("json");
-        std::fs::write(&cfg_path, json).map_err(|e| EncoderError::io(&cfg_path, e))?;
-        Ok(())
+        crate::checkpoint::save_set(path, &tensors, &json, card_json)
+            .map_err(|(p, e)| EncoderError::io(p, e))
     }
 
     /// Loads an encoder saved by [`Encoder::save`]; a missing tensor, or one
@@ -389,12 +392,11 @@ impl Encoder {
     /// naming it.
     pub fn load(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let cfg_path = path.with_extension("json");
         let text =
-            std::fs::read_to_string(&cfg_path).map_err(|e| EncoderError::io(&cfg_path, e))?;
+            crate::checkpoint::read_config_text(path).map_err(|(p, e)| EncoderError::io(p, e))?;
         let cfg: EncoderConfig =
             serde_json::from_str(&text).map_err(|e| EncoderError::Dataset {
-                path: cfg_path.display().to_string(),
+                path: path.display().to_string(),
                 reason: format!("not an encoder configuration: {e}"),
             })?;
         let enc = Self::new(cfg, 0)?;
@@ -485,8 +487,32 @@ pub fn var_tensors(varmap: &VarMap) -> Result<HashMap<String, Tensor>> {
     Ok(out)
 }
 
-/// Sets every variable of `varmap` from `tensors`, checking names and shapes.
+/// Errors with [`EncoderError::NonFiniteTensor`] (first name in order)
+/// when a tensor of `tensors` holds a NaN or infinite value.
+pub fn check_all_finite(tensors: &HashMap<String, Tensor>, source: &str) -> Result<()> {
+    let mut names: Vec<&String> = tensors.keys().collect();
+    names.sort();
+    for name in names {
+        let v = tensors[name]
+            .flatten_all()?
+            .to_dtype(DType::F32)?
+            .to_vec1::<f32>()?;
+        let count = v.iter().filter(|x| !x.is_finite()).count();
+        if count > 0 {
+            return Err(EncoderError::NonFiniteTensor {
+                name: name.clone(),
+                path: source.to_string(),
+                count,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Sets every variable of `varmap` from `tensors`, checking names, shapes
+/// and that every value is finite.
 pub fn load_into(varmap: &VarMap, tensors: &HashMap<String, Tensor>, source: &str) -> Result<()> {
+    check_all_finite(tensors, source)?;
     let data = varmap.data().lock().map_err(|_| EncoderError::Config {
         field: "varmap",
         reason: "lock poisoned".into(),

@@ -40,6 +40,17 @@ pub enum EncoderError {
         /// The file.
         path: String,
     },
+    /// A weight holds NaN or infinite values (in a checkpoint being loaded,
+    /// or in a model being saved: nothing is written then).
+    #[error("tensor `{name}` of `{path}` holds {count} non-finite values")]
+    NonFiniteTensor {
+        /// Tensor name.
+        name: String,
+        /// The file.
+        path: String,
+        /// How many values are NaN or infinite.
+        count: usize,
+    },
     /// A checkpoint tensor has the wrong shape for the configuration.
     #[error("checkpoint tensor `{name}` has shape {got:?}, the configuration expects {expected:?}")]
     TensorShape {

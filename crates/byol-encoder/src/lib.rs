@@ -2,6 +2,7 @@
 
 pub mod augment;
 pub mod byol;
+pub mod checkpoint;
 pub mod conv;
 pub mod dataset;
 pub mod detect;

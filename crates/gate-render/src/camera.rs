@@ -117,7 +117,8 @@ impl Default for CameraConfig {
 /// Where a world point lands in the image.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Projection {
-    /// Pixel coordinates `(u, v)` (meaningful only when `in_front`).
+    /// Pixel coordinates `(u, v)` (meaningful only when `in_front`; always
+    /// finite, far outside the image for a point in the camera plane).
     pub pixel: Vec2,
     /// Normalised image coordinates, `[−1, 1]²` inside the frame.
     pub normalized: Vec2,
@@ -249,16 +250,21 @@ impl CameraConfig {
         let f = self.focal_px();
         let (w, h) = (self.width as f32, self.height as f32);
         let in_front = depth > self.near_m;
-        let (pixel, normalized) = if depth.abs() > 1e-9 {
-            let u = 0.5 * w + f * p_cam.x / depth;
-            let v = 0.5 * h - f * p_cam.y / depth;
-            (
-                Vec2::new(u, v),
-                Vec2::new((u - 0.5 * w) / (0.5 * w), (v - 0.5 * h) / (0.5 * h)),
-            )
+        // A point in the camera's plane (depth 0) projects to infinity: it
+        // is projected from a depth of 1 µm on its side instead, so pixels
+        // stay finite (far outside the image, `in_front` false) and never
+        // turn labels or losses into NaN.
+        let d = if depth.abs() >= 1e-6 {
+            depth
+        } else if depth < 0.0 {
+            -1e-6
         } else {
-            (Vec2::splat(f32::NAN), Vec2::splat(f32::NAN))
+            1e-6
         };
+        let u = 0.5 * w + f * p_cam.x / d;
+        let v = 0.5 * h - f * p_cam.y / d;
+        let pixel = Vec2::new(u, v);
+        let normalized = Vec2::new((u - 0.5 * w) / (0.5 * w), (v - 0.5 * h) / (0.5 * h));
         let in_frame = in_front && normalized.x.abs() <= 1.0 && normalized.y.abs() <= 1.0;
         Projection {
             pixel,

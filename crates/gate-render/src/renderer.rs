@@ -5,7 +5,8 @@
 //! atlases of a batch (more than one only when the batch exceeds the
 //! device's texture size) are rendered and copied to one readback buffer in
 //! a **single submission**, read back once, and unpacked into a contiguous
-//! `[N, H, W, 3]` `u8` buffer.
+//! `[N, H, W, 3]` `u8` buffer. A batch whose atlases exceed the device's
+//! buffer size limit is read back in as many submissions as it needs.
 
 use glam::Mat4;
 use serde::{Deserialize, Serialize};
@@ -42,6 +43,11 @@ pub struct RendererConfig {
     /// uses the device limit (default: `None`). Mostly for tests of atlas
     /// splitting.
     pub max_atlas_side: Option<u32>,
+    /// Cap on the readback buffer in bytes, below the device's
+    /// `max_buffer_size`; `None` uses the device limit (default: `None`). A
+    /// batch whose atlases exceed it is read back in several submissions.
+    /// Mostly for tests of readback splitting.
+    pub max_readback_bytes: Option<u64>,
 }
 
 /// Image disturbances applied in the fragment shader.
@@ -125,6 +131,7 @@ pub struct Renderer {
     atlas: Option<Atlas>,
     readback: Option<(wgpu::Buffer, u64)>,
     max_side: u32,
+    max_readback: u64,
     scene: Scene,
 }
 
@@ -314,6 +321,19 @@ impl Renderer {
                 ),
             });
         }
+        let max_readback = cfg
+            .max_readback_bytes
+            .map_or(limits.max_buffer_size, |b| b.min(limits.max_buffer_size));
+        let one_view = row_bytes(cfg.camera.width) * cfg.camera.height as u64;
+        if max_readback < one_view {
+            return Err(RenderError::InvalidConfig {
+                field: "max_readback_bytes",
+                reason: format!(
+                    "{max_readback} bytes cannot hold one {}x{} view ({one_view} bytes)",
+                    cfg.camera.width, cfg.camera.height
+                ),
+            });
+        }
         Ok(Self {
             device,
             queue,
@@ -329,6 +349,7 @@ impl Renderer {
             atlas: None,
             readback: None,
             max_side,
+            max_readback,
             scene: Scene::default(),
         })
     }
@@ -371,11 +392,23 @@ impl Renderer {
         Ok(())
     }
 
-    /// Views per atlas that fit the texture limit: `(cols, rows)`.
+    /// The readback buffer's size limit in bytes: the device's
+    /// `max_buffer_size`, or [`RendererConfig::max_readback_bytes`] when
+    /// lower. Batches larger than that are read back in several parts.
+    pub fn max_readback_bytes(&self) -> u64 {
+        self.max_readback
+    }
+
+    /// Views per atlas that fit the texture limit and whose readback fits
+    /// the buffer limit: `(cols, rows)`.
     fn grid_for(&self, k: usize) -> (u32, u32) {
         let (w, h) = (self.camera.width, self.camera.height);
-        let cols_max = (self.max_side / w).max(1);
-        let rows_max = (self.max_side / h).max(1);
+        let mut cols_max = (self.max_side / w).max(1);
+        while cols_max > 1 && row_bytes(cols_max * w) * h as u64 > self.max_readback {
+            cols_max /= 2;
+        }
+        let rows_fit = self.max_readback / (row_bytes(cols_max * w) * h as u64);
+        let rows_max = (self.max_side / h).min(rows_fit as u32).max(1);
         let per = (cols_max * rows_max) as usize;
         let k = k.min(per) as u32;
         let cols = ((k as f64).sqrt().ceil() as u32).clamp(1, cols_max);
@@ -482,7 +515,9 @@ impl Renderer {
     }
 
     /// Renders the scene from the camera of each drone body pose into `out`
-    /// (resized to `[N, H, W, 3]`), in one GPU submission and one readback.
+    /// (resized to `[N, H, W, 3]`), in one GPU submission and one readback
+    /// (several when the batch's atlases exceed
+    /// [`Renderer::max_readback_bytes`]).
     pub fn render_into(
         &mut self,
         body_poses: &[Pose],
@@ -503,9 +538,12 @@ impl Renderer {
         let chunks = n.div_ceil(per_atlas);
         self.ensure_atlas(cols, rows);
         self.ensure_views(n);
-        let bytes_per_row = (cols * w * 4).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT);
+        let bytes_per_row = row_bytes(cols * w) as u32;
         let chunk_bytes = bytes_per_row as u64 * (rows * h) as u64;
-        self.ensure_readback(chunk_bytes * chunks as u64);
+        // Atlases read back per submission: as many as the buffer limit
+        // allows (`grid_for` keeps one atlas within it).
+        let per_submit = ((self.max_readback / chunk_bytes) as usize).clamp(1, chunks);
+        self.ensure_readback(chunk_bytes * per_submit as u64);
 
         // Upload per-view matrices and the globals.
         let proj = self.camera.projection_matrix();
@@ -539,148 +577,159 @@ impl Renderer {
             .readback
             .as_ref()
             .ok_or_else(|| RenderError::Gpu("readback buffer missing".into()))?;
-        let mut encoder = self
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("render batch"),
-            });
-        for c in 0..chunks {
-            let first = c * per_atlas;
-            let last = (first + per_atlas).min(n);
-            {
-                let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                    label: Some("atlas"),
-                    color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                        view: &atlas.color_view,
-                        depth_slice: None,
-                        resolve_target: None,
-                        ops: wgpu::Operations {
-                            load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
-                            store: wgpu::StoreOp::Store,
-                        },
-                    })],
-                    depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                        view: &atlas.depth_view,
-                        depth_ops: Some(wgpu::Operations {
-                            load: wgpu::LoadOp::Clear(1.0),
-                            store: wgpu::StoreOp::Discard,
-                        }),
-                        stencil_ops: None,
-                    }),
-                    timestamp_writes: None,
-                    occlusion_query_set: None,
-                    multiview_mask: None,
+        let (wu, hu) = (w as usize, h as usize);
+        out.n = n;
+        out.height = hu;
+        out.width = wu;
+        out.data.resize(n * hu * wu * 3, 0);
+        let img_len = hu * wu * 3;
+        for first_chunk in (0..chunks).step_by(per_submit) {
+            let last_chunk = (first_chunk + per_submit).min(chunks);
+            let mut encoder = self
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("render batch"),
                 });
-                if let Some((vb, ib, objects)) = &self.mesh {
-                    pass.set_pipeline(if settings.hue_shift == 0.0 {
-                        &self.pipeline
-                    } else {
-                        &self.pipeline_hue
+            for c in first_chunk..last_chunk {
+                let first = c * per_atlas;
+                let last = (first + per_atlas).min(n);
+                {
+                    let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                        label: Some("atlas"),
+                        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                            view: &atlas.color_view,
+                            depth_slice: None,
+                            resolve_target: None,
+                            ops: wgpu::Operations {
+                                load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                                store: wgpu::StoreOp::Store,
+                            },
+                        })],
+                        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                            view: &atlas.depth_view,
+                            depth_ops: Some(wgpu::Operations {
+                                load: wgpu::LoadOp::Clear(1.0),
+                                store: wgpu::StoreOp::Discard,
+                            }),
+                            stencil_ops: None,
+                        }),
+                        timestamp_writes: None,
+                        occlusion_query_set: None,
+                        multiview_mask: None,
                     });
-                    pass.set_vertex_buffer(0, vb.slice(..));
-                    pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
-                    pass.set_bind_group(0, bind_group, &[]);
-                    for i in first..last {
-                        let k = (i - first) as u32;
-                        let (x, y) = ((k % cols) * w, (k / cols) * h);
-                        pass.set_viewport(x as f32, y as f32, w as f32, h as f32, 0.0, 1.0);
-                        pass.set_scissor_rect(x, y, w, h);
-                        // Draw the objects whose bounding sphere meets the
-                        // view frustum, merging consecutive index ranges.
-                        let planes = &frusta[i];
-                        let mut run: Option<(u32, u32)> = None;
-                        for o in objects {
-                            let visible = !o.radius.is_finite()
-                                || planes
-                                    .iter()
-                                    .all(|pl| pl.dot(o.center.extend(1.0)) >= -o.radius);
-                            match (visible, run) {
-                                (true, Some((s, e))) if e == o.first_index => {
-                                    run = Some((s, e + o.index_count))
-                                }
-                                (true, _) => {
-                                    if let Some((s, e)) = run {
-                                        pass.draw_indexed(s..e, 0, i as u32..i as u32 + 1);
+                    if let Some((vb, ib, objects)) = &self.mesh {
+                        pass.set_pipeline(if settings.hue_shift == 0.0 {
+                            &self.pipeline
+                        } else {
+                            &self.pipeline_hue
+                        });
+                        pass.set_vertex_buffer(0, vb.slice(..));
+                        pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
+                        pass.set_bind_group(0, bind_group, &[]);
+                        for i in first..last {
+                            let k = (i - first) as u32;
+                            let (x, y) = ((k % cols) * w, (k / cols) * h);
+                            pass.set_viewport(x as f32, y as f32, w as f32, h as f32, 0.0, 1.0);
+                            pass.set_scissor_rect(x, y, w, h);
+                            // Draw the objects whose bounding sphere meets the
+                            // view frustum, merging consecutive index ranges.
+                            let planes = &frusta[i];
+                            let mut run: Option<(u32, u32)> = None;
+                            for o in objects {
+                                let visible = !o.radius.is_finite()
+                                    || planes
+                                        .iter()
+                                        .all(|pl| pl.dot(o.center.extend(1.0)) >= -o.radius);
+                                match (visible, run) {
+                                    (true, Some((s, e))) if e == o.first_index => {
+                                        run = Some((s, e + o.index_count))
                                     }
-                                    run = Some((o.first_index, o.first_index + o.index_count));
+                                    (true, _) => {
+                                        if let Some((s, e)) = run {
+                                            pass.draw_indexed(s..e, 0, i as u32..i as u32 + 1);
+                                        }
+                                        run = Some((o.first_index, o.first_index + o.index_count));
+                                    }
+                                    (false, _) => {}
                                 }
-                                (false, _) => {}
                             }
-                        }
-                        if let Some((s, e)) = run {
-                            pass.draw_indexed(s..e, 0, i as u32..i as u32 + 1);
+                            if let Some((s, e)) = run {
+                                pass.draw_indexed(s..e, 0, i as u32..i as u32 + 1);
+                            }
                         }
                     }
                 }
-            }
-            encoder.copy_texture_to_buffer(
-                wgpu::TexelCopyTextureInfo {
-                    texture: &atlas.color,
-                    mip_level: 0,
-                    origin: wgpu::Origin3d::ZERO,
-                    aspect: wgpu::TextureAspect::All,
-                },
-                wgpu::TexelCopyBufferInfo {
-                    buffer: readback,
-                    layout: wgpu::TexelCopyBufferLayout {
-                        offset: c as u64 * chunk_bytes,
-                        bytes_per_row: Some(bytes_per_row),
-                        rows_per_image: Some(rows * h),
+                encoder.copy_texture_to_buffer(
+                    wgpu::TexelCopyTextureInfo {
+                        texture: &atlas.color,
+                        mip_level: 0,
+                        origin: wgpu::Origin3d::ZERO,
+                        aspect: wgpu::TextureAspect::All,
                     },
-                },
-                wgpu::Extent3d {
-                    width: cols * w,
-                    height: rows * h,
-                    depth_or_array_layers: 1,
-                },
-            );
-        }
-        self.queue.submit(Some(encoder.finish()));
+                    wgpu::TexelCopyBufferInfo {
+                        buffer: readback,
+                        layout: wgpu::TexelCopyBufferLayout {
+                            offset: (c - first_chunk) as u64 * chunk_bytes,
+                            bytes_per_row: Some(bytes_per_row),
+                            rows_per_image: Some(rows * h),
+                        },
+                    },
+                    wgpu::Extent3d {
+                        width: cols * w,
+                        height: rows * h,
+                        depth_or_array_layers: 1,
+                    },
+                );
+            }
+            self.queue.submit(Some(encoder.finish()));
 
-        let total = chunk_bytes * chunks as u64;
-        let slice = readback.slice(..total);
-        let (tx, rx) = std::sync::mpsc::channel();
-        slice.map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| RenderError::Gpu(format!("poll: {e}")))?;
-        rx.recv()
-            .map_err(|e| RenderError::Gpu(format!("map callback dropped: {e}")))?
-            .map_err(|e| RenderError::Gpu(format!("map readback: {e}")))?;
-        {
-            let mapped = slice
-                .get_mapped_range()
-                .map_err(|e| RenderError::Gpu(format!("mapped range: {e}")))?;
-            let (wu, hu) = (w as usize, h as usize);
-            out.n = n;
-            out.height = hu;
-            out.width = wu;
-            out.data.resize(n * hu * wu * 3, 0);
-            let img_len = hu * wu * 3;
-            use rayon::prelude::*;
-            out.data
-                .par_chunks_mut(img_len)
-                .enumerate()
-                .for_each(|(i, img)| {
-                    let c = i / per_atlas;
-                    let k = i % per_atlas;
-                    let (col, row) = (k % cols as usize, k / cols as usize);
-                    let base = c * chunk_bytes as usize;
-                    for y in 0..hu {
-                        let src = base + (row * hu + y) * bytes_per_row as usize + col * wu * 4;
-                        let src = &mapped[src..src + wu * 4];
-                        let dst = &mut img[y * wu * 3..(y + 1) * wu * 3];
-                        for (d, s) in dst.chunks_exact_mut(3).zip(src.chunks_exact(4)) {
-                            d.copy_from_slice(&s[..3]);
+            let total = chunk_bytes * (last_chunk - first_chunk) as u64;
+            let slice = readback.slice(..total);
+            let (tx, rx) = std::sync::mpsc::channel();
+            slice.map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
+            self.device
+                .poll(wgpu::PollType::wait_indefinitely())
+                .map_err(|e| RenderError::Gpu(format!("poll: {e}")))?;
+            rx.recv()
+                .map_err(|e| RenderError::Gpu(format!("map callback dropped: {e}")))?
+                .map_err(|e| RenderError::Gpu(format!("map readback: {e}")))?;
+            {
+                let mapped = slice
+                    .get_mapped_range()
+                    .map_err(|e| RenderError::Gpu(format!("mapped range: {e}")))?;
+                use rayon::prelude::*;
+                let first_view = first_chunk * per_atlas;
+                let last_view = (last_chunk * per_atlas).min(n);
+                out.data[first_view * img_len..last_view * img_len]
+                    .par_chunks_mut(img_len)
+                    .enumerate()
+                    .for_each(|(j, img)| {
+                        let c = j / per_atlas;
+                        let k = j % per_atlas;
+                        let (col, row) = (k % cols as usize, k / cols as usize);
+                        let base = c * chunk_bytes as usize;
+                        for y in 0..hu {
+                            let src = base + (row * hu + y) * bytes_per_row as usize + col * wu * 4;
+                            let src = &mapped[src..src + wu * 4];
+                            let dst = &mut img[y * wu * 3..(y + 1) * wu * 3];
+                            for (d, s) in dst.chunks_exact_mut(3).zip(src.chunks_exact(4)) {
+                                d.copy_from_slice(&s[..3]);
+                            }
                         }
-                    }
-                });
+                    });
+            }
+            readback.unmap();
         }
-        readback.unmap();
         Ok(())
     }
+}
+
+/// Bytes of one readback row `width_px` wide (RGBA8), padded to wgpu's
+/// copy alignment.
+fn row_bytes(width_px: u32) -> u64 {
+    ((width_px * 4).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)) as u64
 }
 
 /// The five planes (left, right, bottom, top, near) of a view-projection

@@ -124,12 +124,22 @@ fn distractor_counts_are_bounded_and_small_rooms_do_not_panic() {
         let scene = Scene::default().with_distractors(&cfg);
         assert!(scene.distractors.len() <= 2 * DistractorConfig::MAX_PER_KIND);
     }
-    assert!(DistractorConfig { blue_boxes: 60, random_objects: 60, seed: 1 }.validate().is_ok());
+    assert!(
+        DistractorConfig {
+            blue_boxes: 60,
+            random_objects: 60,
+            seed: 1
+        }
+        .validate()
+        .is_ok()
+    );
     // A room 1.5 m wide: placement falls back to the centre line.
-    let mut scene = Scene::default();
-    scene.room = RoomSpec {
-        size_m: [1.5, 1.5, 3.0],
-        floor_center_m: [0.0, 0.0],
+    let scene = Scene {
+        room: RoomSpec {
+            size_m: [1.5, 1.5, 3.0],
+            floor_center_m: [0.0, 0.0],
+        },
+        ..Scene::default()
     };
     let scene = scene.with_distractors(&DistractorConfig {
         blue_boxes: 1,
@@ -137,4 +147,37 @@ fn distractor_counts_are_bounded_and_small_rooms_do_not_panic() {
         seed: 0,
     });
     assert_eq!(scene.distractors.len(), 2);
+}
+
+#[test]
+fn ground_truth_with_the_camera_at_a_gate_centre_is_finite() {
+    let scene = Scene::demo_circle();
+    let camera = CameraConfig {
+        mount_offset_m: [0.0; 3],
+        ..Default::default()
+    };
+    let gate = &scene.gates[0];
+    // Looking through the gate, along it, up and down: the opening's
+    // corners (and, level, its centre) lie in the camera's plane.
+    for (yaw, pitch) in [
+        (0.0f32, 0.0f32),
+        (std::f32::consts::FRAC_PI_2, 0.0),
+        (0.3, 0.4),
+        (0.0, -std::f32::consts::FRAC_PI_2),
+    ] {
+        let body = Pose {
+            position: gate.pose.position,
+            rotation: gate.pose.rotation
+                * Quat::from_rotation_z(yaw)
+                * Quat::from_rotation_y(pitch),
+        };
+        for t in scene.ground_truth(&camera, &body) {
+            let finite = t.corners_px.iter().all(|c| c.is_finite())
+                && t.bbox_px.iter().all(|x| x.is_finite())
+                && t.center_normalized.is_finite()
+                && t.depth_m.is_finite()
+                && t.visible_fraction.is_finite();
+            assert!(finite, "yaw {yaw} pitch {pitch}: {t:?}");
+        }
+    }
 }

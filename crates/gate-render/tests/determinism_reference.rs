@@ -106,3 +106,70 @@ fn reference_image_stays_within_tolerance() {
     let p99 = diffs[diffs.len() * 99 / 100];
     assert!(mean < 3.0 && p99 < 48, "mean diff {mean:.2}, p99 {p99}");
 }
+
+#[test]
+fn batches_beyond_the_readback_limit_are_split_not_a_panic() {
+    let (scene, poses) = reference_scene();
+    let mut r = renderer();
+    // The device's own limit is what bounds the buffer by default.
+    assert!(r.max_readback_bytes() > 0);
+    let mut capped = Renderer::new(RendererConfig {
+        max_readback_bytes: Some(r.max_readback_bytes() * 2),
+        ..Default::default()
+    })
+    .unwrap();
+    assert_eq!(capped.max_readback_bytes(), r.max_readback_bytes());
+    // 128-px atlases of 4 views and a buffer of one atlas (128 x 128 RGBA):
+    // 12 views need 3 atlases, read back one per submission, as the same
+    // images as one 3-atlas readback.
+    let mut one_atlas = Renderer::new(RendererConfig {
+        max_atlas_side: Some(128),
+        max_readback_bytes: Some(128 * 128 * 4),
+        ..Default::default()
+    })
+    .unwrap();
+    let mut three_atlases = Renderer::new(RendererConfig {
+        max_atlas_side: Some(128),
+        ..Default::default()
+    })
+    .unwrap();
+    // Half an atlas: the atlas shrinks to 2 views (one row of 128 px).
+    let mut half_atlas = Renderer::new(RendererConfig {
+        max_atlas_side: Some(128),
+        max_readback_bytes: Some(128 * 64 * 4),
+        ..Default::default()
+    })
+    .unwrap();
+    for x in [
+        &mut r,
+        &mut capped,
+        &mut one_atlas,
+        &mut three_atlases,
+        &mut half_atlas,
+    ] {
+        x.set_scene(&scene).unwrap();
+    }
+    let s = RenderSettings::default();
+    let a = three_atlases.render(&poses, &s).unwrap();
+    assert_eq!(one_atlas.render(&poses, &s).unwrap(), a);
+    let h = half_atlas.render(&poses, &s).unwrap();
+    assert_eq!((h.n, h.height, h.width), (12, 64, 64));
+    let full = r.render(&poses, &s).unwrap();
+    // Other atlas layouts snap edge pixels by at most one level.
+    for img in [&h, &capped.render(&poses, &s).unwrap()] {
+        assert!(
+            full.data
+                .iter()
+                .zip(&img.data)
+                .all(|(x, y)| x.abs_diff(*y) <= 1),
+            "split readback changed the images"
+        );
+    }
+    // A buffer limit below one view is a typed error.
+    let e = Renderer::new(RendererConfig {
+        max_readback_bytes: Some(1000),
+        ..Default::default()
+    })
+    .unwrap_err();
+    assert!(e.to_string().contains("max_readback_bytes"), "{e}");
+}

@@ -1,6 +1,9 @@
-//! Checkpoint files shared by the teacher and the student: weights plus
-//! normalisation statistics in `X.safetensors`, the configuration in
-//! `X.json`; loading checks every variable's name and shape.
+//! Checkpoint files shared by the teacher and the student: weights,
+//! normalisation statistics, the configuration and (from a trainer) the
+//! model card in one `X.safetensors` written as one unit
+//! ([`byol_encoder::checkpoint`]), with readable copies of the
+//! configuration (`X.json`) and card (`X-manifest.json`) beside it;
+//! loading checks every variable's name, shape and finiteness.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -42,19 +45,17 @@ pub(crate) fn check_finite(t: &Tensor, name: &str, path: &Path, non_negative: bo
     Ok(())
 }
 
-/// Writes `varmap` and `norm` to `path` and `cfg` to `path.json`; a model
-/// with a non-finite weight or statistic is an error and nothing is
-/// written.
+/// Writes `varmap`, `norm`, `cfg` and `card_json` to `path` as one unit,
+/// then the readable copies; a model with a non-finite weight or statistic
+/// is an error and nothing is written.
 pub(crate) fn save(
     path: &Path,
     varmap: &VarMap,
     norm: &RunningNorm,
     cfg: &impl Serialize,
     device: &Device,
+    card_json: Option<&str>,
 ) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
-    }
     let mut tensors: HashMap<String, Tensor> = HashMap::new();
     for (name, var) in varmap
         .data()
@@ -72,19 +73,16 @@ pub(crate) fn save(
     for name in names {
         check_finite(&tensors[name], name, path, name == "obs_norm.var")?;
     }
-    candle_core::safetensors::save(&tensors, path)?;
     let json = serde_json::to_string_pretty(cfg).map_err(|e| PolicyError::Config(e.to_string()))?;
-    let cfg_path = path.with_extension("json");
-    std::fs::write(&cfg_path, json).map_err(|e| io(&cfg_path, e))?;
-    Ok(())
+    byol_encoder::checkpoint::save_set(path, &tensors, &json, card_json).map_err(|(p, e)| io(&p, e))
 }
 
-/// Reads the configuration beside `path` (`path.json`).
+/// Reads the configuration of the checkpoint at `path` (embedded; for
+/// older checkpoints the `path.json` copy).
 pub(crate) fn read_config<C: DeserializeOwned>(path: &Path) -> Result<C> {
-    let cfg_path = path.with_extension("json");
-    let text = std::fs::read_to_string(&cfg_path).map_err(|e| io(&cfg_path, e))?;
+    let text = byol_encoder::checkpoint::read_config_text(path).map_err(|(p, e)| io(&p, e))?;
     serde_json::from_str(&text)
-        .map_err(|e| PolicyError::Config(format!("{}: {e}", cfg_path.display())))
+        .map_err(|e| PolicyError::Config(format!("configuration of {}: {e}", path.display())))
 }
 
 /// Sets every variable of `varmap` from the tensors in `path` (a missing

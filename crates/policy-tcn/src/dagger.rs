@@ -293,6 +293,87 @@ impl std::fmt::Debug for Dagger {
     }
 }
 
+impl DaggerConfig {
+    /// Checks every field's range; the error names the field. [`Dagger::new`]
+    /// calls it; front-ends call it before any work starts.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.lambda.is_finite() && self.lambda >= 0.0) {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: lambda must be finite and >= 0, got {}",
+                self.lambda
+            )));
+        }
+        if !(0.0..=1.0).contains(&self.beta_start) {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: beta_start must be in [0, 1], got {}",
+                self.beta_start
+            )));
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: lr must be finite and > 0, got {}",
+                self.lr
+            )));
+        }
+        if self.envs == 0 || self.steps_per_round == 0 || self.batch == 0 || self.updates == 0 {
+            return Err(PolicyError::Config(
+                "DaggerConfig: envs, steps_per_round, batch and updates must be > 0".into(),
+            ));
+        }
+        if !(self.takeover.is_finite() && self.takeover >= 0.0) {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: takeover must be finite and >= 0, got {}",
+                self.takeover
+            )));
+        }
+        if let Some(f) = self.lr_final
+            && !(f.is_finite() && f >= 0.0 && f <= self.lr)
+        {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: lr_final must be in [0, lr = {}], got {f}",
+                self.lr
+            )));
+        }
+        if !(0.0..=1.0).contains(&self.augment_prob) {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: augment_prob must be in [0, 1], got {}",
+                self.augment_prob
+            )));
+        }
+        for (name, p) in [
+            ("augment.random_conv_prob", self.augment.random_conv_prob),
+            ("augment.cutout_prob", self.augment.cutout_prob),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(PolicyError::Config(format!(
+                    "DaggerConfig: {name} must be in [0, 1], got {p}"
+                )));
+            }
+        }
+        if self.augment.max_cutouts == 0 || self.augment.min_cutout_px > self.augment.max_cutout_px
+        {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: augment needs max_cutouts >= 1 and min_cutout_px <= max_cutout_px, got max_cutouts = {}, min_cutout_px = {}, max_cutout_px = {}",
+                self.augment.max_cutouts, self.augment.min_cutout_px, self.augment.max_cutout_px
+            )));
+        }
+        self.scene.validate()?;
+        if !(0.0..=1.0).contains(&self.state_noise_prob) {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: state_noise_prob must be in [0, 1], got {}",
+                self.state_noise_prob
+            )));
+        }
+        if !(self.state_noise_max.is_finite() && self.state_noise_max >= 0.0) {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: state_noise_max must be finite and >= 0, got {}",
+                self.state_noise_max
+            )));
+        }
+        Ok(())
+    }
+}
+
 impl Dagger {
     /// A trainer for `student` over envs built from `env_cfg`, seeded.
     pub fn new(
@@ -301,60 +382,7 @@ impl Dagger {
         env_cfg: EnvConfig,
         seed: u64,
     ) -> Result<Self> {
-        if cfg.envs == 0 || cfg.steps_per_round == 0 || cfg.batch == 0 || cfg.updates == 0 {
-            return Err(PolicyError::Config(
-                "DaggerConfig: envs, steps_per_round, batch and updates must be > 0".into(),
-            ));
-        }
-        if !(cfg.takeover.is_finite() && cfg.takeover >= 0.0) {
-            return Err(PolicyError::Config(format!(
-                "DaggerConfig: takeover must be finite and >= 0, got {}",
-                cfg.takeover
-            )));
-        }
-        if let Some(f) = cfg.lr_final
-            && !(f.is_finite() && f >= 0.0 && f <= cfg.lr)
-        {
-            return Err(PolicyError::Config(format!(
-                "DaggerConfig: lr_final must be in [0, lr = {}], got {f}",
-                cfg.lr
-            )));
-        }
-        if !(0.0..=1.0).contains(&cfg.augment_prob) {
-            return Err(PolicyError::Config(format!(
-                "DaggerConfig: augment_prob must be in [0, 1], got {}",
-                cfg.augment_prob
-            )));
-        }
-        for (name, p) in [
-            ("augment.random_conv_prob", cfg.augment.random_conv_prob),
-            ("augment.cutout_prob", cfg.augment.cutout_prob),
-        ] {
-            if !(0.0..=1.0).contains(&p) {
-                return Err(PolicyError::Config(format!(
-                    "DaggerConfig: {name} must be in [0, 1], got {p}"
-                )));
-            }
-        }
-        if cfg.augment.max_cutouts == 0 || cfg.augment.min_cutout_px > cfg.augment.max_cutout_px {
-            return Err(PolicyError::Config(format!(
-                "DaggerConfig: augment needs max_cutouts >= 1 and min_cutout_px <= max_cutout_px, got max_cutouts = {}, min_cutout_px = {}, max_cutout_px = {}",
-                cfg.augment.max_cutouts, cfg.augment.min_cutout_px, cfg.augment.max_cutout_px
-            )));
-        }
-        cfg.scene.validate()?;
-        if !(0.0..=1.0).contains(&cfg.state_noise_prob) {
-            return Err(PolicyError::Config(format!(
-                "DaggerConfig: state_noise_prob must be in [0, 1], got {}",
-                cfg.state_noise_prob
-            )));
-        }
-        if !(cfg.state_noise_max.is_finite() && cfg.state_noise_max >= 0.0) {
-            return Err(PolicyError::Config(format!(
-                "DaggerConfig: state_noise_max must be finite and >= 0, got {}",
-                cfg.state_noise_max
-            )));
-        }
+        cfg.validate()?;
         let env = RaceVecEnv::new(env_cfg, cfg.envs, seed)
             .map_err(|e| PolicyError::Config(e.to_string()))?;
         let opt = AdamW::new(

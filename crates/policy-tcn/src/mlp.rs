@@ -159,7 +159,10 @@ fn seeded_linear(
     let (wv, bv) = (get(&w_name)?, get(&b_name)?);
     wv.set(&Tensor::from_vec(w, (d_out, d_in), &Device::Cpu)?)?;
     bv.set(&Tensor::from_vec(b, d_out, &Device::Cpu)?)?;
-    Ok(Linear::new(wv.as_tensor().clone(), Some(bv.as_tensor().clone())))
+    Ok(Linear::new(
+        wv.as_tensor().clone(),
+        Some(bv.as_tensor().clone()),
+    ))
 }
 
 fn trunk(
@@ -173,7 +176,14 @@ fn trunk(
     let mut layers = Vec::new();
     let mut d = input;
     for (i, &h) in hidden.iter().enumerate() {
-        layers.push(seeded_linear(varmap, vb, d, h, &format!("{prefix}.{i}"), rng)?);
+        layers.push(seeded_linear(
+            varmap,
+            vb,
+            d,
+            h,
+            &format!("{prefix}.{i}"),
+            rng,
+        )?);
         d = h;
     }
     Ok(layers)
@@ -401,15 +411,24 @@ impl MlpActorCritic {
         Ok(())
     }
 
-    /// Saves weights and normalisation to `path` (safetensors) and the
-    /// configuration beside it (`path` with extension `json`).
+    /// Saves the model to `path` as one unit (weights, normalisation and
+    /// configuration in one safetensors file, see
+    /// [`byol_encoder::checkpoint`]) and a readable copy of the
+    /// configuration to `path` with extension `json`.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        self.save_with_card(path, None)
+    }
+
+    /// [`MlpActorCritic::save`] with a model card (JSON) embedded in the same file
+    /// and copied to `<stem>-manifest.json`.
+    pub fn save_with_card(&self, path: impl AsRef<Path>, card_json: Option<&str>) -> Result<()> {
         crate::checkpoint::save(
             path.as_ref(),
             &self.varmap,
             &self.norm,
             &self.cfg,
             &self.device,
+            card_json,
         )
     }
 

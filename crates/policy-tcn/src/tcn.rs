@@ -343,15 +343,24 @@ impl TcnStudent {
         Ok(self.forward_all(x)?.0)
     }
 
-    /// Saves weights and normalisation to `path` (safetensors) and the
+    /// Saves the model to `path` as one unit (weights, normalisation and
+    /// configuration in one safetensors file, see
+    /// [`byol_encoder::checkpoint`]) and a readable copy of the
     /// configuration to `path` with extension `json`.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
+        self.save_with_card(path, None)
+    }
+
+    /// [`TcnStudent::save`] with a model card (JSON) embedded in the same file
+    /// and copied to `<stem>-manifest.json`.
+    pub fn save_with_card(&self, path: impl AsRef<Path>, card_json: Option<&str>) -> Result<()> {
         crate::checkpoint::save(
             path.as_ref(),
             &self.varmap,
             &self.norm,
             &self.cfg,
             &self.device,
+            card_json,
         )
     }
 

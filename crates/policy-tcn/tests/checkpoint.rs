@@ -122,18 +122,17 @@ fn untrained_policy_outputs_its_initial_bias_and_std() {
 /// Rewrites one tensor of the checkpoint at `path` with `values`.
 fn poison(path: &std::path::Path, name: &str, value: f32) {
     use candle_core::{Device, Tensor};
-    let mut t = candle_core::safetensors::load(path, &Device::Cpu).unwrap();
+    let mut t = candle_core::safetensors::load(path, &Device::Cpu).expect("a checkpoint to poison");
     let old = &t[name];
     let n = old.elem_count();
     let mut v = vec![0.5f32; n];
     v[n - 1] = value;
     let dtype = old.dtype();
     let new = Tensor::from_vec(v, old.dims(), &Device::Cpu)
-        .unwrap()
-        .to_dtype(dtype)
-        .unwrap();
+        .and_then(|t| t.to_dtype(dtype))
+        .expect("a replacement tensor");
     t.insert(name.to_string(), new);
-    candle_core::safetensors::save(&t, path).unwrap();
+    candle_core::safetensors::save(&t, path).expect("the poisoned checkpoint written");
 }
 
 #[test]
@@ -164,5 +163,68 @@ fn non_finite_weights_and_negative_variances_do_not_load_or_save() {
     let e = bad.save(&path).unwrap_err();
     assert!(matches!(e, PolicyError::NonFiniteTensor { .. }), "{e}");
     assert!(!path.exists(), "nothing written");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_checkpoint_is_one_unit_that_survives_its_copies_and_failed_saves() {
+    let dir = std::env::temp_dir().join(format!("policy_tcn_unit_{}", std::process::id()));
+    let path = dir.join("t.safetensors");
+    let first = MlpActorCritic::new(MlpConfig {
+        hidden: vec![16],
+        init_seed: 1,
+        ..Default::default()
+    })
+    .unwrap();
+    first
+        .save_with_card(&path, Some(r#"{"round": 1}"#))
+        .unwrap();
+    let second = MlpActorCritic::new(MlpConfig {
+        hidden: vec![16],
+        init_seed: 2,
+        ..Default::default()
+    })
+    .unwrap();
+    second
+        .save_with_card(&path, Some(r#"{"round": 2}"#))
+        .unwrap();
+    // An interrupt after the weights' rename used to leave a 0-byte
+    // configuration (and a stale card) beside new weights: the weights
+    // file carries its configuration and card.
+    std::fs::write(path.with_extension("json"), b"").unwrap();
+    std::fs::write(dir.join("t-manifest.json"), br#"{"round": 1}"#).unwrap();
+    let back = MlpActorCritic::load(&path).unwrap();
+    let obs = vec![0.3f32; 43];
+    let (mut a, mut b) = (vec![0.0; 4], vec![0.0; 4]);
+    second.act_deterministic(&obs, &mut a).unwrap();
+    back.act_deterministic(&obs, &mut b).unwrap();
+    assert_eq!(a, b, "the second save's weights");
+    let card = byol_encoder::checkpoint::read_card_text(&path).unwrap();
+    assert_eq!(
+        card.as_deref(),
+        Some(r#"{"round": 2}"#),
+        "the second save's card"
+    );
+
+    // A save that fails (NaN weights) leaves the previous checkpoint
+    // whole and no temporary file behind.
+    let bad = MlpActorCritic::new(MlpConfig {
+        hidden: vec![16],
+        ..Default::default()
+    })
+    .unwrap();
+    let v = bad.vars()[0].clone();
+    v.set(&(v.as_tensor() * f64::NAN).unwrap()).unwrap();
+    assert!(bad.save_with_card(&path, Some("{}")).is_err());
+    let back = MlpActorCritic::load(&path).unwrap();
+    back.act_deterministic(&obs, &mut b).unwrap();
+    assert_eq!(a, b, "still the second save");
+    let tmp: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".tmp"))
+        .collect();
+    assert!(tmp.is_empty(), "{tmp:?}");
     std::fs::remove_dir_all(&dir).ok();
 }

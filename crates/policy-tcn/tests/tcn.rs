@@ -152,11 +152,16 @@ fn checkpoint_round_trip_and_mismatch() {
         channels: 12,
         ..cfg.clone()
     };
-    std::fs::write(
-        path.with_extension("json"),
-        serde_json::to_string(&wide).expect("json"),
+    // The same tensors, saved with the wider configuration embedded.
+    let tensors =
+        candle_core::safetensors::load(&path, &candle_core::Device::Cpu).expect("tensors");
+    byol_encoder::checkpoint::save_set(
+        &path,
+        &tensors,
+        &serde_json::to_string(&wide).expect("json"),
+        None,
     )
-    .expect("write");
+    .expect("rewrite");
     match TcnStudent::load(&path) {
         // Which tensor is reported first depends on the map's order: one
         // of a different shape, or the residual projection a 12-channel

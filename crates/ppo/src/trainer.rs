@@ -232,7 +232,7 @@ impl Ppo {
         })
     }
 
-    /// Trains for `total_steps` env steps (rounded up to whole rollouts),
+    /// Trains for `total_steps` env steps (at least 1; rounded up to whole rollouts),
     /// calling `on_iter` after each iteration with its log and the model.
     /// A non-finite loss stops with an error (the caller keeps its last good
     /// checkpoint). `csv`, if given, receives one row per iteration.
@@ -253,9 +253,14 @@ impl Ppo {
                 self.model.config().action_dim
             )));
         }
+        if total_steps == 0 {
+            return Err(PpoError::Config(
+                "total_steps must be at least 1 (0 would still train one iteration)".into(),
+            ));
+        }
         let t_len = self.cfg.rollout_steps;
         let per_iter = (n * t_len) as u64;
-        let iterations = total_steps.div_ceil(per_iter).max(1) as usize;
+        let iterations = total_steps.div_ceil(per_iter) as usize;
         if let Some(w) = csv.as_deref_mut() {
             writeln!(w, "{}", IterationLog::CSV_HEADER).map_err(|e| PpoError::Io(e.to_string()))?;
         }

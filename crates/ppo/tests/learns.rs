@@ -127,3 +127,23 @@ fn ppo_raises_the_return_on_a_point_mass() {
             .all(|l| l.policy_loss.is_finite() && l.value_loss.is_finite())
     );
 }
+
+#[test]
+fn zero_total_steps_is_an_error_not_one_iteration() {
+    let mut env = PointMass::new(4);
+    let model = MlpActorCritic::new(MlpConfig {
+        obs_dim: 2,
+        action_dim: 1,
+        hidden: vec![8],
+        ..Default::default()
+    })
+    .unwrap();
+    let mut ppo = Ppo::new(model, PpoConfig::default(), 1).unwrap();
+    let mut iterations = 0;
+    let r = ppo.train(&mut env, 0, None, |_, _| {
+        iterations += 1;
+        Ok(Control::Continue)
+    });
+    assert!(matches!(&r, Err(ppo::PpoError::Config(m)) if m.contains("total_steps")));
+    assert_eq!(iterations, 0);
+}

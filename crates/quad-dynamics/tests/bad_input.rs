@@ -201,7 +201,10 @@ fn huge_time_steps_are_a_typed_error_not_a_hang() {
         let e = model
             .step_rotor_thrusts(&start.to_vector(), [2.0; 4], dt)
             .unwrap_err();
-        assert!(matches!(e, quad_dynamics::QuadError::TooManySubsteps { .. }));
+        assert!(matches!(
+            e,
+            quad_dynamics::QuadError::TooManySubsteps { .. }
+        ));
     }
     // The longest step allowed still runs.
     let mut s = start;

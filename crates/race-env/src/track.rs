@@ -371,8 +371,7 @@ impl Track {
     pub fn load(name_or_path: &str) -> Result<Self> {
         if Self::BUILT_IN.contains(&name_or_path) {
             Self::built_in(name_or_path)
-        } else if !name_or_path.ends_with(".toml") && !std::path::Path::new(name_or_path).exists()
-        {
+        } else if !name_or_path.ends_with(".toml") && !std::path::Path::new(name_or_path).exists() {
             // Neither a built-in name nor a file: say which names exist.
             Err(RaceError::UnknownTrack {
                 name: name_or_path.to_string(),

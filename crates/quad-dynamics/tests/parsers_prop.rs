@@ -1,0 +1,91 @@
+//! Property tests of the airframe parser: no input panics. Arbitrary text
+//! is an error or an airframe; a preset with any one number replaced by
+//! any value (NaN, ±inf, huge, negative, zero) either validates — and then
+//! a model is built and a hover step runs to a finite state or a typed
+//! error — or is a typed error.
+
+use glam::DVec3;
+use proptest::prelude::*;
+use quad_dynamics::{QuadModel, QuadParams};
+
+/// Paths of every numeric leaf of `v`, in order.
+fn numeric_leaves(v: &toml::Value, path: &mut Vec<String>, out: &mut Vec<Vec<String>>) {
+    match v {
+        toml::Value::Integer(_) | toml::Value::Float(_) => out.push(path.clone()),
+        toml::Value::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                path.push(i.to_string());
+                numeric_leaves(x, path, out);
+                path.pop();
+            }
+        }
+        toml::Value::Table(t) => {
+            for (k, x) in t {
+                path.push(k.clone());
+                numeric_leaves(x, path, out);
+                path.pop();
+            }
+        }
+        _ => {}
+    }
+}
+
+fn leaf_mut<'a>(v: &'a mut toml::Value, path: &[String]) -> &'a mut toml::Value {
+    path.iter().fold(v, |v, k| match v {
+        toml::Value::Array(a) => &mut a[k.parse::<usize>().expect("index")],
+        toml::Value::Table(t) => t.get_mut(k).expect("key"),
+        _ => unreachable!("leaf paths only descend arrays and tables"),
+    })
+}
+
+fn interesting_f64() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        Just(f64::NAN),
+        Just(f64::INFINITY),
+        Just(f64::NEG_INFINITY),
+        Just(0.0),
+        Just(-1.0),
+        Just(1e300),
+        Just(-1e300),
+        Just(1e-300),
+        any::<f64>(),
+        -100.0..100.0f64,
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+
+    #[test]
+    fn arbitrary_text_never_panics(text in ".{0,400}") {
+        let _ = QuadParams::from_toml_str(&text);
+    }
+
+    #[test]
+    fn any_number_of_a_preset_replaced_validates_or_errors(
+        preset in 0usize..3,
+        pick in any::<prop::sample::Index>(),
+        value in interesting_f64(),
+        as_int in any::<bool>(),
+    ) {
+        let base = [QuadParams::agile_flight(), QuadParams::cpc(), QuadParams::flightmare()][preset].clone();
+        let mut v: toml::Value = toml::from_str(&base.to_toml_string().expect("toml")).expect("value");
+        let mut leaves = Vec::new();
+        numeric_leaves(&v, &mut Vec::new(), &mut leaves);
+        let path = &leaves[pick.index(leaves.len())];
+        *leaf_mut(&mut v, path) = if as_int && value.is_finite() && value.abs() < 9e18 {
+            toml::Value::Integer(value as i64)
+        } else {
+            toml::Value::Float(value)
+        };
+        let text = toml::to_string(&v).expect("serialise");
+        if let Ok(p) = QuadParams::from_toml_str(&text)
+            && let Ok(model) = QuadModel::new(p)
+        {
+            let mut s = model.hover_state(DVec3::new(0.0, 0.0, 5.0), 0.0);
+            if model.step(&mut s, &model.hover_command(), 0.02).is_ok() {
+                prop_assert!(s.to_vector().iter().all(|x| x.is_finite()), "{path:?} = {value}");
+            }
+        }
+    }
+}
