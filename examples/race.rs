@@ -1,6 +1,6 @@
 //! The main job: fly the shipped policy through the evaluation protocol.
 //!
-//! `cargo run --release --example race [-- --track circle|figure8|splits] [--policy student|teacher|baseline] [--weights path.safetensors] [--episodes 10] [--seed 0] [--brightness 1] [--hue 0] [--blue-boxes 0] [--random-objects 0] [--distractor-seed 0] [--state-noise 0] [--drift 0] [--no-gif]`
+//! `cargo run --release --example race [-- --track circle|figure8|splits] [--policy student|teacher|baseline] [--weights path.safetensors] [--episodes 10] [--seed 0] [--brightness 1] [--hue 0] [--blue-boxes 0] [--random-objects 0] [--distractor-seed 0] [--state-noise 0] [--drift 0] [--time-limit S] [--no-gif]`
 //!
 //! By default flies the shipped vision student
 //! (`models/student-<track>.safetensors` with the frozen encoder its
@@ -16,7 +16,11 @@
 //! episodes, ±0.1 m start jitter), prints the markdown table, writes
 //! `results/race-<track>.json`, `results/race-<track>.png` (top and side
 //! views with the gates) and `results/race-<track>.gif` (one flight: the
-//! first-person camera beside a top view). A few seconds after the build.
+//! first-person camera beside a top view), and, when
+//! `results/time-optimal-<track>.json` exists (the `time_optimal`
+//! example), the lap's ratio to the minimum-time lap. Episodes end after
+//! `--time-limit` seconds (default 60 s, or 1 s per metre of the gate-to-gate
+//! path on long tracks). A few seconds after the build.
 //!
 //! The disturbances of the paper's Tables II and III and of its drift
 //! figure are settings of the same run: `--brightness B` scales and
@@ -59,6 +63,7 @@ fn main() -> Result<()> {
         "distractor-seed",
         "state-noise",
         "drift",
+        "time-limit",
         "no-gif",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
@@ -72,6 +77,8 @@ fn main() -> Result<()> {
     cfg.distractors.seed = flags.parse_or("distractor-seed", 0u64)?;
     cfg.env.disturbances.state_noise_std = flags.parse_or("state-noise", 0.0f32)?;
     cfg.env.disturbances.position_drift_m_s = flags.parse_or("drift", 0.0f32)?;
+    // 60 s, longer on long tracks (`Track::eval_time_limit_s`).
+    cfg.env.max_episode_s = flags.parse_or("time-limit", track.eval_time_limit_s())?;
     cfg.record_trajectories = true;
     let which = flags.get("policy").unwrap_or("student");
     let custom = flags.get("weights").map(String::from);
@@ -134,6 +141,24 @@ fn main() -> Result<()> {
         &format!("results/race-{}.png", track.name),
         &format!("results/race-{}.json", track.name),
     )?;
+    println!(
+        "closest pass {}, next gate in view {:.0} % of steps",
+        report
+            .min_gate_clearance_m
+            .map_or("–".into(), |c| format!("{c:.2} m")),
+        100.0 * report.gate_in_view_fraction
+    );
+    let optimal = format!("results/time-optimal-{}.json", track.name);
+    if let (Some(lap), Ok(text)) = (report.lap_time_mean_s, std::fs::read_to_string(&optimal)) {
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("reading {optimal}"))?;
+        if let Some(t) = v["lap_time_s"].as_f64() {
+            println!(
+                "lap {lap:.3} s = {:.3} x the minimum-time lap ({t:.3} s, {optimal})",
+                lap / t
+            );
+        }
+    }
     if !flags.has("no-gif") {
         let steps = (cfg.env.max_episode_s.min(20.0) / cfg.env.dt_s) as usize;
         let flight = record_flight(policy.as_mut(), &cfg, &mut renderer, steps)?;

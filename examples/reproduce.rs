@@ -58,8 +58,7 @@ use serde::Serialize;
 use vision_racing::cli::Flags;
 use vision_racing::manifest::{command_line, git_revision, renderer_label, write_json};
 use vision_racing::models::{
-    shipped_student, shipped_student_path, shipped_teacher_path, student_from, teacher_of,
-    training_exposure,
+    shipped_student, shipped_student_path, shipped_teacher_path, student_from, training_exposure,
 };
 use vision_racing::plot::{Panel, Series, line_panels};
 
@@ -344,9 +343,7 @@ fn main() -> Result<()> {
         // from, as its manifest names it (which must load); a track without
         // a student flies `models/teacher-<track>` when there is one.
         let (tpath, mut teacher) = if student.is_some() {
-            let tpath = teacher_of(&student_path)?;
-            let t = MlpActorCritic::load(&tpath)
-                .with_context(|| format!("loading {tpath}, the teacher of {student_path}"))?;
+            let (tpath, t) = vision_racing::models::teacher_model_of(&student_path)?;
             (tpath, Some(t))
         } else {
             let tpath = shipped_teacher_path(&track);

@@ -1,6 +1,6 @@
 //! Train the state-based teacher with PPO on one track.
 //!
-//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--progress center-line|gate-distance] [--after-gate-prob 0.3] [--collision-margin 0.15] [--init teacher.safetensors] [--patience N] [--out path]`
+//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--progress center-line|gate-distance] [--after-gate-prob 0.3] [--collision-margin 0.15] [--init teacher.safetensors] [--patience N] [--episode-s S] [--time-limit S] [--out path] [--force]`
 //!
 //! Trains `policy_tcn::MlpActorCritic` (43 → 128 → 128 → 4, ReLU) with the
 //! progress + perception-aware reward (the paper's teacher; `--no-perception`
@@ -13,10 +13,13 @@
 //! and in the checkpoint evaluation, so the teacher keeps that much room to
 //! spare, which a student imitating it under disturbances needs; `--init`
 //! fine-tunes a trained teacher instead of starting from scratch), starting
-//! half of the episodes spread along the track.
+//! half of the episodes spread along the track. Training episodes last
+//! `--episode-s` (default 10 s, longer on tracks over 70 m:
+//! `race_env::Track::train_episode_s`), evaluation episodes `--time-limit`
+//! (default 60 s or 1 s per metre: `Track::eval_time_limit_s`).
 //! Every `--eval-every` iterations (default 10) it runs the evaluation
 //! protocol (10 episodes, ±0.1 m start jitter) and keeps the best checkpoint
-//! (success first, then lap time) in `models/teacher-<track>.safetensors`
+//! (success first, then lap time; gates passed while no lap succeeds) in `models/teacher-<track>.safetensors`
 //! (`-noperc` suffix for the ablation) with its JSON config and a manifest
 //! `…-manifest.json` (command, seed, git revision, steps, wall time,
 //! evaluation report). `--patience N` stops the run once the best
@@ -78,6 +81,8 @@ fn main() -> Result<()> {
         "out",
         "force",
         "patience",
+        "episode-s",
+        "time-limit",
     ])?;
     let track = Track::load(flags.get("track").unwrap_or("circle"))?;
     let steps: u64 = flags.parse_at_least("steps", 20_000_000, 1)?;
@@ -102,7 +107,8 @@ fn main() -> Result<()> {
         env_cfg.init.along_track_prob = 0.5 * (1.0 - env_cfg.init.after_gate_prob).min(1.0);
     }
     env_cfg.collision_margin_m = flags.parse_or("collision-margin", 0.0)?;
-    env_cfg.max_episode_s = 10.0;
+    // 10 s, longer on tracks over 70 m (`Track::train_episode_s`).
+    env_cfg.max_episode_s = flags.parse_or("episode-s", track.train_episode_s())?;
     // In training, crossing the target gate's plane anywhere outside its
     // frame ends the episode: overshooting a gate must cost the crash
     // penalty, or PPO learns to hover past it (evaluation keeps 4 m).
@@ -140,6 +146,8 @@ fn main() -> Result<()> {
                     0.3f32.ln(),
                     0.3f32.ln(),
                 ]),
+                // Initial weights from the run's seed.
+                init_seed: seed,
                 ..Default::default()
             };
             (MlpActorCritic::new(c.clone())?, c)
@@ -156,6 +164,7 @@ fn main() -> Result<()> {
     eval_cfg.env.reward = env_cfg.reward;
     eval_cfg.env.collision_margin_m = env_cfg.collision_margin_m;
     eval_cfg.seed = seed + 1000;
+    eval_cfg.env.max_episode_s = flags.parse_or("time-limit", track.eval_time_limit_s())?;
     let mut baseline = BaselinePolicy::new(&track, &eval_cfg.env.airframe, Default::default())?;
     // The baseline's lap without the margin (it flies close to the frames).
     let mut base_cfg = eval_cfg.clone();

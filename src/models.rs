@@ -89,6 +89,16 @@ pub fn teacher_of(path: &str) -> Result<String> {
     parent_of(path, "teacher")
 }
 
+/// The teacher the student at `path` was distilled from ([`teacher_of`]),
+/// loaded: a teacher that is named but does not load is an error naming
+/// both, never "no teacher".
+pub fn teacher_model_of(path: &str) -> Result<(String, policy_tcn::MlpActorCritic)> {
+    let tpath = teacher_of(path)?;
+    let t = policy_tcn::MlpActorCritic::load(&tpath)
+        .with_context(|| format!("loading {tpath}, the teacher of {path}"))?;
+    Ok((tpath, t))
+}
+
 /// What the student at `path` saw in training of the disturbances the
 /// tables test, read from its manifest (`<path stem>-manifest.json`): the
 /// paper's disturbances are "not experienced during training", while
@@ -141,7 +151,7 @@ pub fn training_exposure(path: &str) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{student_from, teacher_of, training_exposure};
+    use super::{student_from, teacher_model_of, teacher_of, training_exposure};
 
     fn with_manifest(name: &str, json: &str) -> String {
         let dir = std::env::temp_dir().join(format!("vr-exposure-{}", std::process::id()));
@@ -194,6 +204,11 @@ mod tests {
     fn the_manifest_names_the_students_teacher() {
         let named = with_manifest("named", r#"{"teacher": "models/teacher-x.safetensors"}"#);
         assert_eq!(teacher_of(&named).unwrap(), "models/teacher-x.safetensors");
+        // A named teacher that does not load is an error naming it.
+        let e = teacher_model_of(&named).unwrap_err();
+        let msg = format!("{e:#}");
+        assert!(msg.contains("models/teacher-x.safetensors"), "{msg}");
+        assert!(msg.contains(&named), "{msg}");
     }
 
     #[test]

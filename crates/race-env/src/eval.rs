@@ -52,9 +52,11 @@ impl Default for EvalConfig {
 }
 
 impl EvalConfig {
-    /// The default protocol on a track.
+    /// The default protocol on a track; episodes end at the track's
+    /// [`crate::Track::eval_time_limit_s`] (60 s on the built-in tracks).
     pub fn for_track(track: crate::Track) -> Self {
         let mut c = Self::default();
+        c.env.max_episode_s = track.eval_time_limit_s();
         c.env.track = track;
         c
     }
@@ -126,6 +128,10 @@ pub struct EvalReport {
     /// a gate (m).
     #[serde(default)]
     pub mean_min_gate_clearance_m: Option<f64>,
+    /// Gates passed per episode, averaged over the episodes: the progress
+    /// of a policy that does not finish yet.
+    #[serde(default)]
+    pub mean_gates_passed: f64,
     /// Positions of each episode (when recorded).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub trajectories: Vec<Vec<[f32; 3]>>,
@@ -133,12 +139,16 @@ pub struct EvalReport {
 
 impl EvalReport {
     /// Whether this report beats `other` (none: always): more successful
-    /// episodes first, then a lower mean lap time. Used to keep the best
-    /// checkpoint during training.
+    /// episodes first, then a lower mean lap time; when neither finishes a
+    /// lap, more gates passed on average. Used to keep the best checkpoint
+    /// during training.
     pub fn better_than(&self, other: Option<&EvalReport>) -> bool {
         let Some(b) = other else { return true };
         if self.successes != b.successes {
             return self.successes > b.successes;
+        }
+        if self.successes == 0 {
+            return self.mean_gates_passed > b.mean_gates_passed;
         }
         self.lap_time_mean_s.unwrap_or(f64::INFINITY) < b.lap_time_mean_s.unwrap_or(f64::INFINITY)
     }
@@ -288,6 +298,12 @@ pub fn evaluate_with_renderer(
     let mut lap_times = Vec::new();
     let mut failures = Vec::new();
     let mut in_view = 0.0;
+    let mean_gates_passed = ends
+        .iter()
+        .flatten()
+        .map(|s| s.gates_passed as f64)
+        .sum::<f64>()
+        / n as f64;
     let closest: Vec<f64> = ends
         .iter()
         .flatten()
@@ -338,6 +354,7 @@ pub fn evaluate_with_renderer(
             position_drift_m_s: cfg.env.disturbances.position_drift_m_s,
         },
         gate_in_view_fraction: in_view,
+        mean_gates_passed,
         min_gate_clearance_m,
         mean_min_gate_clearance_m,
         trajectories,

@@ -389,6 +389,38 @@ impl Track {
         })
     }
 
+    /// Length of the straight-line path from the start through every
+    /// gate's centre, all laps (m): a lower bound of any lap's path and the
+    /// scale the time limits are derived from.
+    pub fn path_length_m(&self) -> f64 {
+        let mut p = glam::DVec3::from_array(self.start.position_m.map(f64::from));
+        let mut len = 0.0;
+        for _ in 0..self.laps.max(1) {
+            for g in &self.gates {
+                let q = glam::DVec3::from_array(g.position_m.map(f64::from));
+                len += (q - p).length();
+                p = q;
+            }
+        }
+        len
+    }
+
+    /// The time limit of an evaluation episode on this track: 60 s, or the
+    /// time to fly [`Track::path_length_m`] at 2 m/s when longer (60 s
+    /// covers the built-in tracks, up to 120 m). On a long track a policy
+    /// that averages under 2 m/s fails by the time limit.
+    pub fn eval_time_limit_s(&self) -> f64 {
+        60f64.max(self.path_length_m() / 2.0)
+    }
+
+    /// The episode length for training a racing policy on this track: 10 s,
+    /// or the time to fly [`Track::path_length_m`] at 7 m/s when longer, so
+    /// an episode started at the start can finish a lap (10 s covers the
+    /// built-in tracks, up to 70 m).
+    pub fn train_episode_s(&self) -> f64 {
+        10f64.max(self.path_length_m() / 7.0)
+    }
+
     /// The gate specs in world coordinates.
     pub fn gate_specs(&self) -> Vec<GateSpec> {
         self.gates.iter().map(Gate::spec).collect()

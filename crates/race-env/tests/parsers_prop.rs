@@ -1,10 +1,13 @@
-//! Property tests of the track parser: no input panics. Arbitrary text is
-//! an error or a track; a built-in track with any one number replaced by
-//! any value (NaN, ±inf, huge, negative, zero) either loads as a valid
-//! track — on which the env is built and stepped without a panic — or is
-//! a typed error.
+//! Property tests of the track and airframe parsers (the airframe's too:
+//! this crate reads both): no input panics. Arbitrary text is an error or
+//! a value; a built-in track or airframe preset with any one number
+//! replaced by any value (NaN, ±inf, huge, negative, zero) either loads
+//! valid — the env is then built and stepped, or the model steps a hover,
+//! to finite states — or is a typed error.
 
+use glam::DVec3;
 use proptest::prelude::*;
+use quad_dynamics::{QuadModel, QuadParams};
 use race_env::{EnvConfig, RaceVecEnv, StepBuffers, Track, VecEnv};
 
 /// Paths of every numeric leaf of `v`, in order.
@@ -90,6 +93,39 @@ proptest! {
                     env.step(&actions, &mut buf).expect("step");
                     prop_assert!(buf.obs.iter().all(|x| x.is_finite()), "{path:?} = {value}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn arbitrary_airframe_text_never_panics(text in ".{0,400}") {
+        let _ = QuadParams::from_toml_str(&text);
+    }
+
+    #[test]
+    fn any_number_of_a_preset_replaced_validates_or_errors(
+        preset in 0usize..3,
+        pick in any::<prop::sample::Index>(),
+        value in interesting_f64(),
+        as_int in any::<bool>(),
+    ) {
+        let base = [QuadParams::agile_flight(), QuadParams::cpc(), QuadParams::flightmare()][preset].clone();
+        let mut v: toml::Value = toml::from_str(&base.to_toml_string().expect("toml")).expect("value");
+        let mut leaves = Vec::new();
+        numeric_leaves(&v, &mut Vec::new(), &mut leaves);
+        let path = &leaves[pick.index(leaves.len())];
+        *leaf_mut(&mut v, path) = if as_int && value.is_finite() && value.abs() < 9e18 {
+            toml::Value::Integer(value as i64)
+        } else {
+            toml::Value::Float(value)
+        };
+        let text = toml::to_string(&v).expect("serialise");
+        if let Ok(p) = QuadParams::from_toml_str(&text)
+            && let Ok(model) = QuadModel::new(p)
+        {
+            let mut s = model.hover_state(DVec3::new(0.0, 0.0, 5.0), 0.0);
+            if model.step(&mut s, &model.hover_command(), 0.02).is_ok() {
+                prop_assert!(s.to_vector().iter().all(|x| x.is_finite()), "{path:?} = {value}");
             }
         }
     }
