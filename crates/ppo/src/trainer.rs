@@ -316,8 +316,11 @@ impl Ppo {
                 val_store[t * n..(t + 1) * n].copy_from_slice(&value);
                 env.step(&actions, &mut buf)?;
                 // Truncated episodes: bootstrap from the value of their
-                // final observation.
-                let trunc: Vec<usize> = (0..n).filter(|&i| buf.truncated[i]).collect();
+                // final observation, unless the step also terminated (a
+                // terminal step has no future, whatever the clock says).
+                let trunc: Vec<usize> = (0..n)
+                    .filter(|&i| buf.truncated[i] && !buf.terminated[i])
+                    .collect();
                 let mut rewards = buf.rewards.clone();
                 if !trunc.is_empty() {
                     let fo: Vec<f32> = trunc

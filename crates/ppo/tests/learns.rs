@@ -147,3 +147,69 @@ fn zero_total_steps_is_an_error_not_one_iteration() {
     assert!(matches!(&r, Err(ppo::PpoError::Config(m)) if m.contains("total_steps")));
     assert_eq!(iterations, 0);
 }
+
+/// One-step episodes that end terminated and truncated at once (the time
+/// limit falls on the terminal step), reward 1, constant observation: the
+/// value of the observation is exactly 1 (nothing follows a terminal
+/// step). Bootstrapping such a step from its final observation would
+/// teach `V = 1 + γV` instead, which grows towards 100.
+struct TerminalAtTheLimit {
+    n: usize,
+}
+
+impl VecEnv for TerminalAtTheLimit {
+    fn num_envs(&self) -> usize {
+        self.n
+    }
+    fn obs_dim(&self) -> usize {
+        2
+    }
+    fn action_dim(&self) -> usize {
+        1
+    }
+    fn reset(&mut self, obs: &mut [f32]) -> race_env::Result<()> {
+        obs.fill(0.5);
+        Ok(())
+    }
+    fn step(&mut self, _actions: &[f32], out: &mut StepBuffers) -> race_env::Result<()> {
+        out.episodes.clear();
+        out.obs.fill(0.5);
+        out.final_obs.fill(0.5);
+        out.rewards.fill(1.0);
+        out.terminated.fill(true);
+        out.truncated.fill(true);
+        Ok(())
+    }
+}
+
+#[test]
+fn a_terminated_step_is_never_bootstrapped_even_when_also_truncated() {
+    let mut env = TerminalAtTheLimit { n: 16 };
+    let model = MlpActorCritic::new(MlpConfig {
+        obs_dim: 2,
+        action_dim: 1,
+        hidden: vec![16],
+        ..Default::default()
+    })
+    .unwrap();
+    let cfg = PpoConfig {
+        rollout_steps: 16,
+        minibatch: 256,
+        epochs: 10,
+        lr: 3e-3,
+        target_kl: None,
+        ..Default::default()
+    };
+    let mut ppo = Ppo::new(model, cfg, 3).unwrap();
+    ppo.train(&mut env, 16 * 16 * 60, None, |_, _| Ok(Control::Continue))
+        .unwrap();
+    let obs = [0.5f32, 0.5];
+    let v = ppo
+        .model
+        .forward(&ppo.model.normalized_input(&obs).unwrap())
+        .unwrap()
+        .value
+        .to_vec1::<f32>()
+        .unwrap()[0];
+    assert!((v - 1.0).abs() < 0.2, "value {v}, expected 1");
+}

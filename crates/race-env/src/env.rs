@@ -480,9 +480,12 @@ pub struct StepBuffers {
     pub obs: Vec<f32>,
     /// Rewards, `[n]`.
     pub rewards: Vec<f32>,
-    /// Episode ended by a terminal event (crash or finish), `[n]`.
+    /// Episode ended by a terminal event (crash or finish), `[n]`. A
+    /// terminated step is never bootstrapped.
     pub terminated: Vec<bool>,
-    /// Episode cut by the time limit, `[n]`.
+    /// Episode cut by the time limit, `[n]`: bootstrapped from
+    /// `final_obs` unless also `terminated` (an env may set both when the
+    /// limit falls on a terminal step; this crate's env sets one).
     pub truncated: Vec<bool>,
     /// For envs that ended: the last observation of the old episode (to
     /// bootstrap truncated episodes), `[n × obs_dim]`; stale elsewhere.
