@@ -1,10 +1,10 @@
 //! Train the state-based teacher with PPO on one track.
 //!
-//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--progress center-line|gate-distance] [--after-gate-prob 0.3] [--collision-margin 0.15] [--init teacher.safetensors] [--patience N] [--episode-s S] [--time-limit S] [--out path] [--force]`
+//! `cargo run --release --example train_teacher -- --track circle|figure8|splits [--steps 20000000] [--seed 0] [--envs 128] [--no-perception] [--perception-weight 0.005] [--progress center-line|gate-distance] [--after-gate-prob 0.3] [--collision-margin 0.15] [--init teacher.safetensors] [--patience N] [--episode-s S] [--time-limit S] [--out path] [--force]`
 //!
 //! Trains `policy_tcn::MlpActorCritic` (43 → 128 → 128 → 4, ReLU) with the
 //! progress + perception-aware reward (the paper's teacher; `--no-perception`
-//! for the ablation; `--progress gate-distance` rewards the decrease of the
+//! for the ablation, `--perception-weight W` to set its weight per step; `--progress gate-distance` rewards the decrease of the
 //! distance to the target gate instead of the centre-line progress, which the
 //! Figure8 and Split-S teachers need; `--after-gate-prob p` starts a share
 //! `p` of the episodes just after a random gate, flying on, which the Split-S
@@ -74,6 +74,7 @@ fn main() -> Result<()> {
         "envs",
         "eval-every",
         "no-perception",
+        "perception-weight",
         "progress",
         "after-gate-prob",
         "collision-margin",
@@ -115,6 +116,13 @@ fn main() -> Result<()> {
     env_cfg.miss_margin_m = 1000.0;
     if !perception {
         env_cfg.reward.perception = 0.0;
+    } else if flags.get("perception-weight").is_some() {
+        let w: f32 = flags.parse_or("perception-weight", env_cfg.reward.perception)?;
+        anyhow::ensure!(
+            w.is_finite() && w > 0.0,
+            "--perception-weight must be finite and > 0 (use --no-perception for 0), got {w}"
+        );
+        env_cfg.reward.perception = w;
     }
     env_cfg.reward.progress_mode = match flags.get("progress").unwrap_or("center-line") {
         "center-line" => ProgressMode::CenterLine,
