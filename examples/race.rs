@@ -19,8 +19,8 @@
 //! first-person camera beside a top view), and, when
 //! `results/time-optimal-<track>.json` exists (the `time_optimal`
 //! example), the lap's ratio to the minimum-time lap. Episodes end after
-//! `--time-limit` seconds (default 60 s, or 1 s per metre of the gate-to-gate
-//! path on long tracks). A few seconds after the build.
+//! `--time-limit` seconds (default 60 s, or 0.5 s per metre of the
+//! gate-to-gate path on tracks over 120 m). A few seconds after the build.
 //!
 //! The disturbances of the paper's Tables II and III and of its drift
 //! figure are settings of the same run: `--brightness B` scales and
@@ -142,10 +142,7 @@ fn main() -> Result<()> {
         &format!("results/race-{}.json", track.name),
     )?;
     println!(
-        "closest pass {}, next gate in view {:.0} % of steps",
-        report
-            .min_gate_clearance_m
-            .map_or("–".into(), |c| format!("{c:.2} m")),
+        "next gate in view {:.0} % of steps",
         100.0 * report.gate_in_view_fraction
     );
     let optimal = format!("results/time-optimal-{}.json", track.name);

@@ -16,7 +16,8 @@
 //! half of the episodes spread along the track. Training episodes last
 //! `--episode-s` (default 10 s, longer on tracks over 70 m:
 //! `race_env::Track::train_episode_s`), evaluation episodes `--time-limit`
-//! (default 60 s or 1 s per metre: `Track::eval_time_limit_s`).
+//! (default 60 s, or 0.5 s per metre of path beyond 120 m:
+//! `Track::eval_time_limit_s`).
 //! Every `--eval-every` iterations (default 10) it runs the evaluation
 //! protocol (10 episodes, ±0.1 m start jitter) and keeps the best checkpoint
 //! (success first, then lap time; gates passed while no lap succeeds) in `models/teacher-<track>.safetensors`
