@@ -552,13 +552,10 @@ fn validate(
     let specs = track.gate_specs();
     let seg_of = problem.segment_of();
     let mut state = QuadState::from_vector(&StateVector::from_column_slice(&traj.x[0]));
-    let mut passed = 0usize;
+    let mut tally = ReplayTally::default();
     let mut t = 0.0;
     let mut max_err: f64 = 0.0;
     let mut closest = f64::INFINITY;
-    let mut min_clear: Option<f64> = None;
-    let mut end: Option<EpisodeEnd> = None;
-    let mut lap_time = None;
     let mut idx = 0;
     'outer: for (k, &j) in seg_of.iter().enumerate() {
         let dt = traj.dt_s[j];
@@ -578,26 +575,15 @@ fn validate(
                 closest =
                     closest.min(frame_distance_m(g, p1.as_vec3()).0 as f64 - DRONE_RADIUS_M as f64);
             }
-            let jd = judge_segment(track, &specs, passed, p0, p1.as_vec3(), 4.0, 0.0);
-            if jd.passed_gate {
-                passed += 1;
-                if let Some(c) = jd.clearance_m {
-                    let c = c as f64;
-                    min_clear = Some(min_clear.map_or(c, |m: f64| m.min(c)));
-                }
-            }
-            if let Some(e) = jd.end {
-                if e == EpisodeEnd::Finished {
-                    lap_time = Some(t);
-                }
-                end = Some(e);
+            let jd = judge_segment(track, &specs, tally.passed, p0, p1.as_vec3(), 4.0, 0.0);
+            if tally.record(&jd, t) {
                 break 'outer;
             }
         }
     }
     // The last node lies on the last gate's plane: hold the last command a
     // little longer so the judged segment crosses it.
-    if end.is_none() {
+    if tally.end.is_none() {
         let u = &traj.u[seg_of.len() - 1];
         let cmd = Command::RotorThrusts([u[0] as f32, u[1] as f32, u[2] as f32, u[3] as f32]);
         let h = quad.params().max_substep_s;
@@ -605,39 +591,53 @@ fn validate(
             let p0 = state.pos_world.as_vec3();
             quad.step(&mut state, &cmd, h)?;
             t += h;
-            let jd = judge_segment(
-                track,
-                &specs,
-                passed,
-                p0,
-                state.pos_world.as_vec3(),
-                4.0,
-                0.0,
-            );
-            if jd.passed_gate {
-                passed += 1;
-                if let Some(c) = jd.clearance_m {
-                    let c = c as f64;
-                    min_clear = Some(min_clear.map_or(c, |m: f64| m.min(c)));
-                }
-            }
-            if let Some(e) = jd.end {
-                if e == EpisodeEnd::Finished {
-                    lap_time = Some(t);
-                }
-                end = Some(e);
+            let p1 = state.pos_world.as_vec3();
+            let jd = judge_segment(track, &specs, tally.passed, p0, p1, 4.0, 0.0);
+            if tally.record(&jd, t) {
                 break;
             }
         }
     }
     Ok(Validation {
         max_position_error_m: max_err,
-        gates_passed: passed,
-        end: end.map_or_else(|| "did not reach the last gate".into(), |e| e.reason()),
-        judged_lap_time_s: lap_time,
+        gates_passed: tally.passed,
+        end: tally
+            .end
+            .map_or_else(|| "did not reach the last gate".into(), |e| e.reason()),
+        judged_lap_time_s: tally.lap_time,
         closest_frame_m: closest,
-        min_gate_clearance_m: min_clear,
+        min_gate_clearance_m: tally.min_clear,
     })
+}
+
+/// What the replay has seen so far, judged step by step by the env's rules.
+#[derive(Default)]
+struct ReplayTally {
+    passed: usize,
+    min_clear: Option<f64>,
+    end: Option<EpisodeEnd>,
+    lap_time: Option<f64>,
+}
+
+impl ReplayTally {
+    /// Records one judged step at time `t`; true when the flight ended.
+    fn record(&mut self, jd: &race_env::StepJudgement, t: f64) -> bool {
+        if jd.passed_gate {
+            self.passed += 1;
+            if let Some(c) = jd.clearance_m {
+                let c = c as f64;
+                self.min_clear = Some(self.min_clear.map_or(c, |m| m.min(c)));
+            }
+        }
+        if let Some(e) = jd.end {
+            if e == EpisodeEnd::Finished {
+                self.lap_time = Some(t);
+            }
+            self.end = Some(e);
+            return true;
+        }
+        false
+    }
 }
 
 /// The point-mass relaxation's minimum lap of `track` for `params`:
