@@ -40,6 +40,26 @@ fn leaf_mut<'a>(v: &'a mut toml::Value, path: &[String]) -> &'a mut toml::Value 
     })
 }
 
+/// `toml_text` with its numeric leaf chosen by `pick` set to `value` (as
+/// an integer when `as_int` and it fits), and that leaf's path.
+fn with_one_number_replaced(
+    toml_text: &str,
+    pick: prop::sample::Index,
+    value: f64,
+    as_int: bool,
+) -> (String, Vec<String>) {
+    let mut v: toml::Value = toml::from_str(toml_text).expect("value");
+    let mut leaves = Vec::new();
+    numeric_leaves(&v, &mut Vec::new(), &mut leaves);
+    let path = leaves[pick.index(leaves.len())].clone();
+    *leaf_mut(&mut v, &path) = if as_int && value.is_finite() && value.abs() < 9e18 {
+        toml::Value::Integer(value as i64)
+    } else {
+        toml::Value::Float(value)
+    };
+    (toml::to_string(&v).expect("serialise"), path)
+}
+
 fn interesting_f64() -> impl Strategy<Value = f64> {
     prop_oneof![
         Just(f64::NAN),
@@ -71,16 +91,7 @@ proptest! {
         as_int in any::<bool>(),
     ) {
         let base = Track::load(track).expect("built-in");
-        let mut v: toml::Value = toml::from_str(&base.to_toml_string().expect("toml")).expect("value");
-        let mut leaves = Vec::new();
-        numeric_leaves(&v, &mut Vec::new(), &mut leaves);
-        let path = &leaves[pick.index(leaves.len())];
-        *leaf_mut(&mut v, path) = if as_int && value.is_finite() && value.abs() < 9e18 {
-            toml::Value::Integer(value as i64)
-        } else {
-            toml::Value::Float(value)
-        };
-        let text = toml::to_string(&v).expect("serialise");
+        let (text, path) = with_one_number_replaced(&base.to_toml_string().expect("toml"), pick, value, as_int);
         if let Ok(t) = Track::from_toml_str(&text) {
             prop_assert!(t.validate().is_ok());
             let mut cfg = EnvConfig::for_track(t);
@@ -110,16 +121,7 @@ proptest! {
         as_int in any::<bool>(),
     ) {
         let base = [QuadParams::agile_flight(), QuadParams::cpc(), QuadParams::flightmare()][preset].clone();
-        let mut v: toml::Value = toml::from_str(&base.to_toml_string().expect("toml")).expect("value");
-        let mut leaves = Vec::new();
-        numeric_leaves(&v, &mut Vec::new(), &mut leaves);
-        let path = &leaves[pick.index(leaves.len())];
-        *leaf_mut(&mut v, path) = if as_int && value.is_finite() && value.abs() < 9e18 {
-            toml::Value::Integer(value as i64)
-        } else {
-            toml::Value::Float(value)
-        };
-        let text = toml::to_string(&v).expect("serialise");
+        let (text, path) = with_one_number_replaced(&base.to_toml_string().expect("toml"), pick, value, as_int);
         if let Ok(p) = QuadParams::from_toml_str(&text)
             && let Ok(model) = QuadModel::new(p)
         {
