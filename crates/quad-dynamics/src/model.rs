@@ -611,17 +611,36 @@ impl QuadModel {
             for i in 0..4 {
                 omega_cmd[i] = self.thrust_to_speed(thrust_cmd[i]);
             }
-            // A motor lag much shorter than the sub-step is stiff for RK4
-            // (unstable beyond h/τ ≈ 2.8) and below the sub-step's
-            // resolution: treat it as instantaneous.
-            if self.params.motor_tau_s < 0.25 * h {
+            // The motor lag is linear, so it is integrated exactly:
+            // Ω(t) = Ω_cmd + (Ω₀ − Ω_cmd)·e^(−t/τ), also at the integrator's
+            // stage times (explicit integration of the lag diverges once
+            // h/τ exceeds ≈ 2.8 and is inaccurate well before). The rigid
+            // body sees the motor speeds of the closed form.
+            let omega0 = [x[13], x[14], x[15], x[16]];
+            let motors_at = |t: f64, y: &mut StateVector| {
+                let decay = if self.inv_tau_m > 0.0 {
+                    (-t * self.inv_tau_m).exp()
+                } else {
+                    0.0
+                };
                 for i in 0..4 {
-                    x[13 + i] = omega_cmd[i];
+                    y[13 + i] = omega_cmd[i] + (omega0[i] - omega_cmd[i]) * decay;
                 }
-            }
-            *x = self
-                .integrator
-                .step(|y| self.derivative(y, &omega_cmd), x, h);
+            };
+            *x = self.integrator.step_timed(
+                |t, y| {
+                    let mut z = *y;
+                    motors_at(t, &mut z);
+                    let mut dz = self.derivative(&z, &omega_cmd);
+                    for i in 0..4 {
+                        dz[13 + i] = 0.0;
+                    }
+                    dz
+                },
+                x,
+                h,
+            );
+            motors_at(h, x);
             // Renormalise the quaternion and keep motor speeds in range.
             let qn = (x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6]).sqrt();
             for k in 3..7 {

@@ -50,9 +50,8 @@ pub struct QuadParams {
     /// Yaw torque per unit of thrust κ (m) (default: 0.022).
     pub kappa_m: f64,
     /// First-order motor time constant (s); 0 means thrust is commanded
-    /// directly with no lag. A lag shorter than a quarter of the sub-step is
-    /// treated as instantaneous, since RK4 is unstable on it and it is below
-    /// the sub-step's resolution (default: 0.033).
+    /// directly with no lag. The lag is integrated in closed form, so any
+    /// value is stable and exact whatever the sub-step (default: 0.033).
     pub motor_tau_s: f64,
     /// Body-rate command limits (roll, pitch, yaw) [rad/s]
     /// (default: [10, 10, 4]).
