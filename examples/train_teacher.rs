@@ -213,11 +213,16 @@ fn main() -> Result<()> {
         last_steps = log.env_steps;
         let mut msg = format!(
             "ret {:.1} succ {:.2} lap {:.2} kl {:.3} {:.0} sps",
-            log.mean_return, log.success_rate, log.lap_time_s, log.approx_kl, log.env_steps_per_s
+            log.mean_return,
+            log.summary("success_rate"),
+            log.summary("lap_time_s"),
+            log.approx_kl,
+            log.env_steps_per_s
         );
         if (log.iteration + 1) % eval_every == 0 {
             let mut policy = model;
-            let report = evaluate(&mut policy, &eval_cfg).map_err(ppo::PpoError::Env)?;
+            let report =
+                evaluate(&mut policy, &eval_cfg).map_err(|e| ppo::PpoError::Env(Box::new(e)))?;
             msg += &format!(
                 " | eval {}/10 lap {:?}",
                 report.successes,
@@ -257,7 +262,7 @@ fn main() -> Result<()> {
                     .map_err(|e| ppo::PpoError::Io(e.to_string()))?;
                 model
                     .save_with_card(&out, Some(&card))
-                    .map_err(ppo::PpoError::Model)?;
+                    .map_err(ppo::PpoError::model)?;
                 best = Some(report);
                 since_best = 0;
             } else {

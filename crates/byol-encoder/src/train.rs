@@ -21,6 +21,7 @@
 use candle_core::{DType, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use gate_render::GateTruth;
+use learn_core::LrSchedule;
 use serde::{Deserialize, Serialize};
 
 use crate::augment::{AugmentConfig, augment_batch};
@@ -39,6 +40,10 @@ pub struct TrainConfig {
     pub batch: usize,
     /// Peak learning rate (default: 5e-3).
     pub lr: f64,
+    /// Learning-rate schedule over the planned steps (default: cosine).
+    pub lr_schedule: LrSchedule,
+    /// The last step's learning rate as a fraction of `lr` (default: 0.05).
+    pub lr_final_fraction: f64,
     /// AdamW weight decay (default: 1e-4).
     pub weight_decay: f64,
     /// Weight of the BYOL loss; 0 trains detection only (default: 1.0).
@@ -60,6 +65,8 @@ impl Default for TrainConfig {
         Self {
             batch: 64,
             lr: 5e-3,
+            lr_schedule: LrSchedule::Cosine,
+            lr_final_fraction: 0.05,
             weight_decay: 1e-4,
             byol_weight: 1.0,
             ema_base: 0.99,
@@ -143,6 +150,12 @@ impl Trainer {
             return Err(EncoderError::Config {
                 field: "batch",
                 reason: "must be > 0".into(),
+            });
+        }
+        if !(0.0..=1.0).contains(&cfg.lr_final_fraction) {
+            return Err(EncoderError::Config {
+                field: "lr_final_fraction",
+                reason: format!("must be in [0, 1], got {}", cfg.lr_final_fraction),
             });
         }
         if !(cfg.lr > 0.0 && cfg.lr.is_finite()) {
@@ -295,9 +308,12 @@ impl Trainer {
                 step: self.step,
             });
         }
-        // Cosine learning-rate decay to 5 % of the peak.
-        let f = (self.step as f64 / self.total_steps as f64).min(1.0);
-        let lr = self.cfg.lr * (0.05 + 0.95 * 0.5 * (1.0 + (std::f64::consts::PI * f).cos()));
+        let lr = self.cfg.lr_schedule.at(
+            self.cfg.lr,
+            self.cfg.lr * self.cfg.lr_final_fraction,
+            self.step,
+            self.total_steps,
+        );
         self.opt.set_learning_rate(lr);
         self.opt.backward_step(&total)?;
         self.step += 1;

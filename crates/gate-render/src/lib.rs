@@ -3,11 +3,15 @@
 pub mod camera;
 pub mod error;
 pub mod image;
+#[cfg(feature = "gpu")]
 pub mod renderer;
 pub mod scene;
+pub mod settings;
 
 pub use camera::{CameraConfig, Pose, Projection};
 pub use error::{RenderError, Result};
 pub use image::ImageBatch;
-pub use renderer::{BackendPreference, RenderSettings, Renderer, RendererConfig};
+#[cfg(feature = "gpu")]
+pub use renderer::Renderer;
 pub use scene::{DistractorConfig, GATE_BLUE, GateSpec, GateTruth, OrientedBox, RoomSpec, Scene};
+pub use settings::{BackendPreference, RenderSettings, RendererConfig};

@@ -2,6 +2,8 @@
 //! resolution, a field of view outside (0°, 180°), a non-finite or
 //! non-unit pose, an empty batch, a non-finite gate, bad disturbances.
 
+#![cfg(feature = "gpu")]
+
 mod common;
 use common::*;
 use gate_render::{

@@ -7,6 +7,8 @@
 //! software rasteriser's edge rounding passes and a broken pipeline fails).
 //! Set `GATE_RENDER_BLESS=1` to rewrite the reference.
 
+#![cfg(feature = "gpu")]
+
 mod common;
 use common::*;
 use gate_render::image::{read_png, write_png};

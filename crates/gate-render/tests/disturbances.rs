@@ -4,6 +4,8 @@
 //! value unchanged; distractor counts change the image but never the gates
 //! (positions and ground truth of the gates stay the same).
 
+#![cfg(feature = "gpu")]
+
 mod common;
 use common::*;
 use gate_render::{DistractorConfig, RenderSettings, Scene};

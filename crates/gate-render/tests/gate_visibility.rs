@@ -5,6 +5,8 @@
 //! pixel and is flagged out of frame; a gate hidden behind another is
 //! flagged occluded.
 
+#![cfg(feature = "gpu")]
+
 mod common;
 use common::*;
 use gate_render::{RenderSettings, Scene};

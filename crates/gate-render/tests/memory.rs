@@ -4,6 +4,8 @@
 //! renderer now keeps two fragment entry points and leaks nothing. Linux
 //! only (reads `VmRSS` from `/proc/self/status`); elsewhere it only renders.
 
+#![cfg(feature = "gpu")]
+
 mod common;
 use common::*;
 use gate_render::{DistractorConfig, RenderSettings};

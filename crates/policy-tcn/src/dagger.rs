@@ -622,10 +622,12 @@ impl Dagger {
         let (mut sa, mut se, mut k) = (0.0f64, 0.0f64, 0usize);
         for u in 0..self.cfg.updates {
             if let Some(lr_final) = self.cfg.lr_final {
-                let frac = u as f64 / self.cfg.updates.max(2).saturating_sub(1) as f64;
-                let cos = 0.5 * (1.0 + (std::f64::consts::PI * frac.min(1.0)).cos());
-                self.opt
-                    .set_learning_rate(lr_final + (self.cfg.lr - lr_final) * cos);
+                self.opt.set_learning_rate(ppo::LrSchedule::Cosine.at(
+                    self.cfg.lr,
+                    lr_final,
+                    u,
+                    self.cfg.updates,
+                ));
             }
             if pos + self.cfg.batch > idx.len() {
                 idx.shuffle(&mut self.rng);

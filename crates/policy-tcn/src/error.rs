@@ -6,6 +6,9 @@ pub enum PolicyError {
     /// A candle operation failed.
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),
+    /// A building block from `ppo` failed.
+    #[error("ppo: {0}")]
+    Ppo(#[from] ppo::PpoError),
     /// A bad configuration.
     #[error("invalid configuration: {0}")]
     Config(String),

@@ -22,27 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{PolicyError, Result};
 use crate::normalizer::RunningNorm;
 
-/// Hidden-layer activation.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub enum Activation {
-    /// max(0, x) (default: cheap on CPU).
-    #[default]
-    Relu,
-    /// x for x > 0, 0.01·x otherwise.
-    LeakyRelu,
-    /// tanh (slow in candle's CPU backend).
-    Tanh,
-}
-
-impl Activation {
-    fn apply(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        match self {
-            Activation::Relu => x.relu(),
-            Activation::LeakyRelu => candle_nn::ops::leaky_relu(x, 0.01),
-            Activation::Tanh => x.tanh(),
-        }
-    }
-}
+pub use ppo::Activation;
 
 /// Configuration of [`MlpActorCritic`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -121,74 +101,6 @@ impl std::fmt::Debug for MlpActorCritic {
 /// `candle_nn::linear` does (weights Kaiming-normal for ReLU, std
 /// `√(2/d_in)`; biases uniform in `±1/√d_in`), but reproducibly: candle's
 /// own initialisation draws from an unseeded generator.
-fn seeded_linear(
-    varmap: &VarMap,
-    vb: &VarBuilder,
-    d_in: usize,
-    d_out: usize,
-    prefix: &str,
-    rng: &mut rand::rngs::SmallRng,
-) -> Result<Linear> {
-    use rand::Rng;
-    let w_name = format!("{prefix}.weight");
-    let b_name = format!("{prefix}.bias");
-    vb.get_with_hints((d_out, d_in), &w_name, candle_nn::Init::Const(0.0))?;
-    vb.get_with_hints(d_out, &b_name, candle_nn::Init::Const(0.0))?;
-    let std = (2.0 / d_in as f64).sqrt();
-    let bound = 1.0 / (d_in as f64).sqrt();
-    // Box–Muller from the seeded generator.
-    let w: Vec<f32> = (0..d_in * d_out)
-        .map(|_| {
-            let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
-            let u2: f64 = rng.random();
-            (std * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
-        })
-        .collect();
-    let b: Vec<f32> = (0..d_out)
-        .map(|_| rng.random_range(-bound..bound) as f32)
-        .collect();
-    let data = varmap
-        .data()
-        .lock()
-        .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?;
-    let get = |name: &str| {
-        data.get(name)
-            .cloned()
-            .ok_or_else(|| PolicyError::Config(format!("{name} missing")))
-    };
-    let (wv, bv) = (get(&w_name)?, get(&b_name)?);
-    wv.set(&Tensor::from_vec(w, (d_out, d_in), &Device::Cpu)?)?;
-    bv.set(&Tensor::from_vec(b, d_out, &Device::Cpu)?)?;
-    Ok(Linear::new(
-        wv.as_tensor().clone(),
-        Some(bv.as_tensor().clone()),
-    ))
-}
-
-fn trunk(
-    varmap: &VarMap,
-    vb: &VarBuilder,
-    prefix: &str,
-    input: usize,
-    hidden: &[usize],
-    rng: &mut rand::rngs::SmallRng,
-) -> Result<Vec<Linear>> {
-    let mut layers = Vec::new();
-    let mut d = input;
-    for (i, &h) in hidden.iter().enumerate() {
-        layers.push(seeded_linear(
-            varmap,
-            vb,
-            d,
-            h,
-            &format!("{prefix}.{i}"),
-            rng,
-        )?);
-        d = h;
-    }
-    Ok(layers)
-}
-
 impl MlpActorCritic {
     /// A freshly initialised model on the CPU.
     pub fn new(cfg: MlpConfig) -> Result<Self> {
@@ -206,7 +118,7 @@ impl MlpActorCritic {
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &device);
         let last = *cfg.hidden.last().unwrap_or(&1);
         let mut rng = <rand::rngs::SmallRng as rand::SeedableRng>::seed_from_u64(cfg.init_seed);
-        let actor = trunk(&varmap, &vb, "actor", cfg.obs_dim, &cfg.hidden, &mut rng)?;
+        let actor = ppo::seeded_trunk(&varmap, "actor", cfg.obs_dim, &cfg.hidden, &mut rng)?;
         // A zero-initialised mean head makes the untrained policy output
         // exactly its bias (e.g. the hover action) whatever the input; ReLU
         // features of normalised observations are O(10), so even a 0.01-std
@@ -251,8 +163,8 @@ impl MlpActorCritic {
             };
             Linear::new(w, Some(b))
         };
-        let critic = trunk(&varmap, &vb, "critic", cfg.obs_dim, &cfg.hidden, &mut rng)?;
-        let value_head = seeded_linear(&varmap, &vb, last, 1, "critic.value", &mut rng)?;
+        let critic = ppo::seeded_trunk(&varmap, "critic", cfg.obs_dim, &cfg.hidden, &mut rng)?;
+        let value_head = ppo::seeded_linear(&varmap, last, 1, "critic.value", &mut rng)?;
         let log_std_t = vb.get_with_hints(
             cfg.action_dim,
             "log_std",
@@ -304,14 +216,7 @@ impl MlpActorCritic {
     /// sums over them (the gradient-norm clip) run in the same order on
     /// every run.
     pub fn vars(&self) -> Vec<Var> {
-        match self.varmap.data().lock() {
-            Ok(data) => {
-                let mut named: Vec<(&String, &Var)> = data.iter().collect();
-                named.sort_by(|a, b| a.0.cmp(b.0));
-                named.into_iter().map(|(_, v)| v.clone()).collect()
-            }
-            Err(_) => self.varmap.all_vars(),
-        }
+        ppo::sorted_vars(&self.varmap)
     }
 
     /// The learned log standard deviation `[action_dim]`.
@@ -377,19 +282,16 @@ impl MlpActorCritic {
     /// Gaussian log-density of `actions` `[B, A]` under `mean` `[B, A]`
     /// and the model's log-std, summed over action dimensions: `[B]`.
     pub fn log_prob(&self, mean: &Tensor, actions: &Tensor) -> Result<Tensor> {
-        let log_std = self.log_std.as_tensor().unsqueeze(0)?;
-        let inv_var = (log_std.clone() * -2.0)?.exp()?;
-        let z2 = (actions - mean)?.sqr()?.broadcast_mul(&inv_var)?;
-        let per_dim =
-            ((z2 * -0.5)?.broadcast_sub(&log_std)? - 0.5 * (2.0 * std::f64::consts::PI).ln())?;
-        Ok(per_dim.sum(1)?)
+        Ok(ppo::gaussian_log_prob(
+            mean,
+            self.log_std.as_tensor(),
+            actions,
+        )?)
     }
 
     /// Entropy of the Gaussian policy (scalar; state-independent).
     pub fn entropy(&self) -> Result<Tensor> {
-        let a = self.cfg.action_dim as f64;
-        Ok((self.log_std.as_tensor().sum_all()?
-            + a * 0.5 * (1.0 + (2.0 * std::f64::consts::PI).ln()))?)
+        Ok(ppo::gaussian_entropy(self.log_std.as_tensor())?)
     }
 
     /// Deterministic actions (the mean, clipped to [−1, 1]) for raw
@@ -447,6 +349,43 @@ impl MlpActorCritic {
         model.norm =
             crate::checkpoint::load_into(path, &model.varmap, model.cfg.obs_dim, &model.device)?;
         Ok(model)
+    }
+}
+
+/// PPO trains the teacher: inputs are the running-normalised observations
+/// (statistics updated by [`ppo::ActorCritic::observe`]).
+impl ppo::ActorCritic for MlpActorCritic {
+    fn obs_dim(&self) -> usize {
+        self.cfg.obs_dim
+    }
+
+    fn action_dim(&self) -> usize {
+        self.cfg.action_dim
+    }
+
+    fn device(&self) -> &Device {
+        &self.device
+    }
+
+    fn vars(&self) -> Vec<Var> {
+        MlpActorCritic::vars(self)
+    }
+
+    fn input(&self, obs: &[f32]) -> ppo::Result<Tensor> {
+        self.normalized_input(obs).map_err(ppo::PpoError::model)
+    }
+
+    fn observe(&mut self, obs: &[f32]) {
+        self.norm.update(obs);
+    }
+
+    fn forward(&self, input: &Tensor) -> ppo::Result<(Tensor, Tensor)> {
+        let out = MlpActorCritic::forward(self, input).map_err(ppo::PpoError::model)?;
+        Ok((out.mean, out.value))
+    }
+
+    fn log_std(&self) -> &Tensor {
+        self.log_std.as_tensor()
     }
 }
 

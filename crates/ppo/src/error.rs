@@ -6,15 +6,25 @@ pub enum PpoError {
     /// A candle operation failed.
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),
-    /// The model failed.
-    #[error("model: {0}")]
-    Model(#[from] policy_tcn::PolicyError),
-    /// The environment failed.
+    /// The environment failed (its own error type, boxed).
     #[error("environment: {0}")]
-    Env(#[from] race_env::RaceError),
+    Env(Box<dyn std::error::Error + Send + Sync>),
+    /// The model failed (its own error type, boxed).
+    #[error("model: {0}")]
+    Model(Box<dyn std::error::Error + Send + Sync>),
     /// A bad configuration.
     #[error("invalid configuration: {0}")]
     Config(String),
+    /// A buffer of the wrong length.
+    #[error("{what}: expected {expected} floats, got {got}")]
+    Shape {
+        /// What was passed.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Actual length.
+        got: usize,
+    },
     /// The loss became NaN or infinite; training stopped.
     #[error(
         "non-finite loss {value} at iteration {iteration}; training stopped (keep the last good checkpoint)"
@@ -28,6 +38,13 @@ pub enum PpoError {
     /// Writing the log failed.
     #[error("log I/O: {0}")]
     Io(String),
+}
+
+impl PpoError {
+    /// Wraps a model's own error.
+    pub fn model(e: impl std::error::Error + Send + Sync + 'static) -> Self {
+        PpoError::Model(Box::new(e))
+    }
 }
 
 /// `Result` with [`PpoError`].

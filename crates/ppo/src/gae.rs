@@ -1,5 +1,5 @@
-//! Generalised advantage estimation and the PPO losses, as pure functions
-//! (golden-tested in `tests/golden.rs`).
+//! Generalised advantage estimation and the explained variance, as pure
+//! functions (golden-tested in `tests/golden.rs`).
 
 /// GAE(λ) over a rollout of `t_len` steps × `n` envs, row-major `[t][env]`.
 ///
@@ -39,22 +39,6 @@ pub fn gae(
     }
     let ret = adv.iter().zip(values).map(|(a, v)| a + v).collect();
     (adv, ret)
-}
-
-/// The clipped surrogate objective as a loss (to minimise), averaged:
-/// `−mean(min(ρ·A, clip(ρ, 1 − ε, 1 + ε)·A))` with `ρ = exp(logp − logp_old)`.
-pub fn clipped_surrogate_loss(logp: &[f32], logp_old: &[f32], adv: &[f32], clip: f32) -> f32 {
-    let n = logp.len().max(1) as f32;
-    -logp
-        .iter()
-        .zip(logp_old)
-        .zip(adv)
-        .map(|((l, lo), a)| {
-            let r = (l - lo).exp();
-            (r * a).min(r.clamp(1.0 - clip, 1.0 + clip) * a)
-        })
-        .sum::<f32>()
-        / n
 }
 
 /// Fraction of the variance of `returns` that `values` explain:

@@ -1,12 +1,11 @@
-//! The PPO trainer over any [`VecEnv`], training an [`MlpActorCritic`].
+//! The PPO trainer over any [`VecEnv`], training any [`ActorCritic`].
 
 use std::io::Write;
 use std::time::Instant;
 
 use candle_core::Tensor;
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
-use policy_tcn::MlpActorCritic;
-use race_env::{EpisodeEnd, StepBuffers, VecEnv};
+use learn_core::{Episode, LrSchedule, StepBuffers, VecEnv};
 use rand::rngs::SmallRng;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -15,16 +14,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{PpoError, Result};
 use crate::gae::{explained_variance, gae};
-
-/// Learning-rate schedule over the run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub enum LrSchedule {
-    /// Constant.
-    Constant,
-    /// Linear decay to 10 % of the initial rate at the end (default).
-    #[default]
-    Linear,
-}
+use crate::loss::{clipped_surrogate_loss, normalize_advantages, value_loss};
+use crate::policy::{ActorCritic, gaussian_entropy, gaussian_log_prob};
 
 /// PPO hyper-parameters (serde, TOML).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -51,8 +42,11 @@ pub struct PpoConfig {
     pub minibatch: usize,
     /// Initial Adam learning rate (default: 3e-4).
     pub lr: f64,
-    /// Learning-rate schedule (default: linear).
+    /// Learning-rate schedule over the iterations (default: linear).
     pub lr_schedule: LrSchedule,
+    /// The last iteration's learning rate as a fraction of `lr` (default:
+    /// 0.1; ignored by a constant schedule).
+    pub lr_final_fraction: f64,
     /// Global gradient-norm clip (default: 0.5).
     pub max_grad_norm: f32,
     /// Stop an update's epochs early when the approximate KL exceeds this;
@@ -76,6 +70,7 @@ impl Default for PpoConfig {
             minibatch: 4096,
             lr: 3e-4,
             lr_schedule: LrSchedule::Linear,
+            lr_final_fraction: 0.1,
             max_grad_norm: 0.5,
             target_kl: Some(0.05),
             normalize_advantages: true,
@@ -105,6 +100,9 @@ impl PpoConfig {
         if !(self.lr > 0.0 && self.lr.is_finite()) {
             return bad("lr");
         }
+        if !(0.0..=1.0).contains(&self.lr_final_fraction) {
+            return bad("lr_final_fraction");
+        }
         if self.max_grad_norm.is_nan() || self.max_grad_norm <= 0.0 {
             return bad("max_grad_norm");
         }
@@ -125,12 +123,6 @@ pub struct IterationLog {
     pub mean_return: f32,
     /// Mean length of those episodes (steps).
     pub mean_episode_len: f32,
-    /// Fraction that finished every lap.
-    pub success_rate: f32,
-    /// Mean lap time of the successful ones (s; NaN if none). With starts
-    /// spread along the track these include partial laps; the evaluation
-    /// protocol's lap times do not.
-    pub lap_time_s: f32,
     /// Mean policy (surrogate) loss.
     pub policy_loss: f32,
     /// Mean value loss.
@@ -149,27 +141,34 @@ pub struct IterationLog {
     pub update_samples_per_s: f32,
     /// Learning rate used.
     pub lr: f64,
-    /// How the iteration's episodes ended: counts of finished, gate
-    /// collision, floor, out of bounds, missed gate, wrong direction, time
-    /// limit, numerical.
-    pub ends: [usize; 8],
+    /// The environment's own summary of the iteration's episodes
+    /// ([`Episode::summarize`]), by column name: for the racing env the
+    /// success rate, lap time and how episodes ended.
+    pub env_summary: Vec<(String, f64)>,
 }
 
+/// The generic columns of [`IterationLog::csv_row`].
+const CSV_COLUMNS: &str = "iteration,env_steps,episodes,mean_return,mean_episode_len,policy_loss,value_loss,entropy,approx_kl,clip_fraction,explained_variance,env_steps_per_s,update_samples_per_s,lr";
+
 impl IterationLog {
-    /// CSV header matching [`IterationLog::csv_row`].
-    pub const CSV_HEADER: &'static str = "iteration,env_steps,episodes,mean_return,mean_episode_len,success_rate,lap_time_s,policy_loss,value_loss,entropy,approx_kl,clip_fraction,explained_variance,env_steps_per_s,update_samples_per_s,lr,finished,gate_collision,floor,out_of_bounds,missed_gate,wrong_direction,time_limit,numerical";
+    /// CSV header matching [`IterationLog::csv_row`] for an environment
+    /// whose episodes are `E`: the generic columns, then `E`'s summary.
+    pub fn csv_header<E: Episode>() -> String {
+        std::iter::once(CSV_COLUMNS)
+            .chain(E::summary_columns().iter().copied())
+            .collect::<Vec<_>>()
+            .join(",")
+    }
 
     /// One CSV row.
     pub fn csv_row(&self) -> String {
-        format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        let mut row = format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             self.iteration,
             self.env_steps,
             self.episodes,
             self.mean_return,
             self.mean_episode_len,
-            self.success_rate,
-            self.lap_time_s,
             self.policy_loss,
             self.value_loss,
             self.entropy,
@@ -179,8 +178,20 @@ impl IterationLog {
             self.env_steps_per_s,
             self.update_samples_per_s,
             self.lr,
-            self.ends.map(|c| c.to_string()).join(",")
-        )
+        );
+        for (_, v) in &self.env_summary {
+            row.push(',');
+            row.push_str(&v.to_string());
+        }
+        row
+    }
+
+    /// The environment summary's value named `column` (NaN when absent).
+    pub fn summary(&self, column: &str) -> f64 {
+        self.env_summary
+            .iter()
+            .find(|(c, _)| c == column)
+            .map_or(f64::NAN, |(_, v)| *v)
     }
 }
 
@@ -193,17 +204,18 @@ pub enum Control {
     Stop,
 }
 
-/// PPO with its own optimiser state and seeded sampling RNG.
-pub struct Ppo {
+/// PPO with its own optimiser state and seeded sampling RNG, training an
+/// actor-critic `A`.
+pub struct Ppo<A: ActorCritic> {
     /// Hyper-parameters.
     pub cfg: PpoConfig,
     /// The model being trained.
-    pub model: MlpActorCritic,
+    pub model: A,
     opt: AdamW,
     rng: SmallRng,
 }
 
-impl std::fmt::Debug for Ppo {
+impl<A: ActorCritic + std::fmt::Debug> std::fmt::Debug for Ppo<A> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Ppo")
             .field("cfg", &self.cfg)
@@ -212,9 +224,9 @@ impl std::fmt::Debug for Ppo {
     }
 }
 
-impl Ppo {
+impl<A: ActorCritic> Ppo<A> {
     /// A trainer for `model`; `seed` drives action sampling and shuffling.
-    pub fn new(model: MlpActorCritic, cfg: PpoConfig, seed: u64) -> Result<Self> {
+    pub fn new(model: A, cfg: PpoConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
         let opt = AdamW::new(
             model.vars(),
@@ -234,25 +246,36 @@ impl Ppo {
 
     /// Trains for `total_steps` env steps (at least 1; rounded up to whole rollouts),
     /// calling `on_iter` after each iteration with its log and the model.
-    /// A non-finite loss stops with an error (the caller keeps its last good
-    /// checkpoint). `csv`, if given, receives one row per iteration.
+    /// Sampled actions are clamped into the env's action space before they
+    /// are applied (their log-probabilities are those of the unclamped
+    /// samples, as in Stable-Baselines3). A non-finite loss stops with an
+    /// error (the caller keeps its last good checkpoint). `csv`, if given,
+    /// receives one row per iteration.
     pub fn train<E: VecEnv>(
         &mut self,
         env: &mut E,
         total_steps: u64,
         mut csv: Option<&mut dyn Write>,
-        mut on_iter: impl FnMut(&IterationLog, &MlpActorCritic) -> Result<Control>,
+        mut on_iter: impl FnMut(&IterationLog, &A) -> Result<Control>,
     ) -> Result<Vec<IterationLog>> {
         let n = env.num_envs();
         let d = env.obs_dim();
         let a_dim = env.action_dim();
-        if d != self.model.config().obs_dim || a_dim != self.model.config().action_dim {
+        let action_space = env.action_space();
+        if d != self.model.obs_dim() || a_dim != self.model.action_dim() {
             return Err(PpoError::Config(format!(
                 "env has obs/action dims {d}/{a_dim}, model {}/{}",
-                self.model.config().obs_dim,
-                self.model.config().action_dim
+                self.model.obs_dim(),
+                self.model.action_dim()
             )));
         }
+        if action_space.dim() != a_dim {
+            return Err(PpoError::Config(format!(
+                "env's action space has {} dimensions, its action_dim is {a_dim}",
+                action_space.dim()
+            )));
+        }
+        let env_err = |e: E::Error| PpoError::Env(Box::new(e));
         if total_steps == 0 {
             return Err(PpoError::Config(
                 "total_steps must be at least 1 (0 would still train one iteration)".into(),
@@ -262,11 +285,12 @@ impl Ppo {
         let per_iter = (n * t_len) as u64;
         let iterations = total_steps.div_ceil(per_iter) as usize;
         if let Some(w) = csv.as_deref_mut() {
-            writeln!(w, "{}", IterationLog::CSV_HEADER).map_err(|e| PpoError::Io(e.to_string()))?;
+            writeln!(w, "{}", IterationLog::csv_header::<E::Episode>())
+                .map_err(|e| PpoError::Io(e.to_string()))?;
         }
-        let mut buf = StepBuffers::new(n, d);
-        env.reset(&mut buf.obs)?;
-        self.model.norm.update(&buf.obs);
+        let mut buf: StepBuffers<E::Episode> = StepBuffers::new(n, d);
+        env.reset(&mut buf.obs).map_err(env_err)?;
+        self.model.observe(&buf.obs);
         let mut logs = Vec::with_capacity(iterations);
         let mut steps_done = 0u64;
         let mut obs_store = vec![0.0f32; t_len * n * d];
@@ -276,16 +300,18 @@ impl Ppo {
         let mut rew_store = vec![0.0f32; t_len * n];
         let mut done_store = vec![false; t_len * n];
         let mut actions = vec![0.0f32; n * a_dim];
+        let mut applied = vec![0.0f32; n * a_dim];
         for it in 0..iterations {
-            let frac = it as f64 / iterations as f64;
-            let lr = match self.cfg.lr_schedule {
-                LrSchedule::Constant => self.cfg.lr,
-                LrSchedule::Linear => self.cfg.lr * (1.0 - 0.9 * frac),
-            };
+            let lr = self.cfg.lr_schedule.at(
+                self.cfg.lr,
+                self.cfg.lr * self.cfg.lr_final_fraction,
+                it,
+                iterations,
+            );
             self.opt.set_learning_rate(lr);
             // ---- rollout ----
             let t0 = Instant::now();
-            let mut finished: Vec<race_env::EpisodeStats> = Vec::new();
+            let mut finished: Vec<E::Episode> = Vec::new();
             let std: Vec<f32> = self
                 .model
                 .log_std()
@@ -294,10 +320,10 @@ impl Ppo {
                 .map(|l| l.exp())
                 .collect();
             for t in 0..t_len {
-                let x = self.model.normalized_input(&buf.obs)?;
-                let out = self.model.forward(&x)?;
-                let mean: Vec<f32> = out.mean.flatten_all()?.to_vec1()?;
-                let value: Vec<f32> = out.value.to_vec1()?;
+                let x = self.model.input(&buf.obs)?;
+                let (mean, value) = self.model.forward(&x)?;
+                let mean: Vec<f32> = mean.flatten_all()?.to_vec1()?;
+                let value: Vec<f32> = value.to_vec1()?;
                 obs_store[t * n * d..(t + 1) * n * d]
                     .copy_from_slice(&x.flatten_all()?.to_vec1::<f32>()?);
                 for i in 0..n {
@@ -314,7 +340,9 @@ impl Ppo {
                 }
                 act_store[t * n * a_dim..(t + 1) * n * a_dim].copy_from_slice(&actions);
                 val_store[t * n..(t + 1) * n].copy_from_slice(&value);
-                env.step(&actions, &mut buf)?;
+                applied.copy_from_slice(&actions);
+                action_space.clamp(&mut applied);
+                env.step(&applied, &mut buf).map_err(env_err)?;
                 // Truncated episodes: bootstrap from the value of their
                 // final observation, unless the step also terminated (a
                 // terminal step has no future, whatever the clock says).
@@ -327,11 +355,7 @@ impl Ppo {
                         .iter()
                         .flat_map(|&i| buf.final_obs[i * d..(i + 1) * d].iter().copied())
                         .collect();
-                    let v: Vec<f32> = self
-                        .model
-                        .forward(&self.model.normalized_input(&fo)?)?
-                        .value
-                        .to_vec1()?;
+                    let v: Vec<f32> = self.model.forward(&self.model.input(&fo)?)?.1.to_vec1()?;
                     for (k, &i) in trunc.iter().enumerate() {
                         rewards[i] += self.cfg.gamma * v[k];
                     }
@@ -340,13 +364,13 @@ impl Ppo {
                 for i in 0..n {
                     done_store[t * n + i] = buf.terminated[i] || buf.truncated[i];
                 }
-                self.model.norm.update(&buf.obs);
+                self.model.observe(&buf.obs);
                 finished.append(&mut buf.episodes);
             }
             let last_v: Vec<f32> = self
                 .model
-                .forward(&self.model.normalized_input(&buf.obs)?)?
-                .value
+                .forward(&self.model.input(&buf.obs)?)?
+                .1
                 .to_vec1()?;
             let rollout_s = t0.elapsed().as_secs_f64();
             steps_done += per_iter;
@@ -363,6 +387,7 @@ impl Ppo {
             let t1 = Instant::now();
             let s = t_len * n;
             let dev = self.model.device().clone();
+            let vars = self.model.vars();
             let obs_t = Tensor::from_slice(&obs_store, (s, d), &dev)?;
             let act_t = Tensor::from_slice(&act_store, (s, a_dim), &dev)?;
             let logp_t = Tensor::from_slice(&logp_store, s, &dev)?;
@@ -390,28 +415,16 @@ impl Ppo {
                     let r = ret_t.index_select(&ids, 0)?;
                     let old_v = val_t.index_select(&ids, 0)?;
                     if self.cfg.normalize_advantages {
-                        let m = ad.mean_all()?;
-                        let sd = ad.broadcast_sub(&m)?.sqr()?.mean_all()?.sqrt()?;
-                        ad = ad.broadcast_sub(&m)?.broadcast_div(&(sd + 1e-8)?)?;
+                        ad = normalize_advantages(&ad)?;
                     }
-                    let out = self.model.forward(&o)?;
-                    let lp = self.model.log_prob(&out.mean, &a)?;
+                    let (mean, value) = self.model.forward(&o)?;
+                    let log_std = self.model.log_std();
+                    let lp = gaussian_log_prob(&mean, log_std, &a)?;
                     let log_ratio = (&lp - &old_lp)?;
-                    let ratio = log_ratio.exp()?;
-                    let s1 = (&ratio * &ad)?;
-                    let s2 = (ratio.clamp(1.0 - self.cfg.clip, 1.0 + self.cfg.clip)? * &ad)?;
-                    let policy_loss = s1.minimum(&s2)?.mean_all()?.neg()?;
-                    let value_loss = match self.cfg.value_clip {
-                        None => (&out.value - &r)?.sqr()?.mean_all()?,
-                        Some(c) => {
-                            let clipped = (&old_v + (&out.value - &old_v)?.clamp(-c, c)?)?;
-                            let l1 = (&out.value - &r)?.sqr()?;
-                            let l2 = (clipped - &r)?.sqr()?;
-                            l1.maximum(&l2)?.mean_all()?
-                        }
-                    };
-                    let value_loss = (value_loss * 0.5)?;
-                    let entropy = self.model.entropy()?;
+                    let (policy_loss, ratio) =
+                        clipped_surrogate_loss(&lp, &old_lp, &ad, self.cfg.clip)?;
+                    let value_loss = value_loss(&value, &old_v, &r, self.cfg.value_clip)?;
+                    let entropy = gaussian_entropy(log_std)?;
                     let loss = ((&policy_loss + (&value_loss * self.cfg.vf_coef as f64)?)?
                         - (&entropy * self.cfg.ent_coef as f64)?)?;
                     let loss_v: f32 = loss.to_scalar()?;
@@ -422,7 +435,7 @@ impl Ppo {
                         });
                     }
                     let mut grads = loss.backward()?;
-                    clip_grad_norm(&mut grads, &self.model.vars(), self.cfg.max_grad_norm)?;
+                    clip_grad_norm(&mut grads, &vars, self.cfg.max_grad_norm)?;
                     self.opt.step(&grads)?;
                     // Diagnostics.
                     let kl: f32 = ((&ratio - 1.0)? - &log_ratio)?.mean_all()?.to_scalar()?;
@@ -450,10 +463,6 @@ impl Ppo {
             }
             let update_s = t1.elapsed().as_secs_f64();
             let c = count.max(1) as f32;
-            let succ: Vec<&race_env::EpisodeStats> = finished
-                .iter()
-                .filter(|e| e.end == EpisodeEnd::Finished)
-                .collect();
             let nan_mean = |v: &mut dyn Iterator<Item = f32>, k: usize| {
                 if k == 0 {
                     f32::NAN
@@ -465,48 +474,25 @@ impl Ppo {
                 iteration: it,
                 env_steps: steps_done,
                 episodes: finished.len(),
-                mean_return: nan_mean(&mut finished.iter().map(|e| e.ret), finished.len()),
+                mean_return: nan_mean(&mut finished.iter().map(|e| e.ret()), finished.len()),
                 mean_episode_len: nan_mean(
-                    &mut finished.iter().map(|e| e.length as f32),
+                    &mut finished.iter().map(|e| e.length() as f32),
                     finished.len(),
-                ),
-                success_rate: if finished.is_empty() {
-                    0.0
-                } else {
-                    succ.len() as f32 / finished.len() as f32
-                },
-                lap_time_s: nan_mean(
-                    &mut succ
-                        .iter()
-                        .map(|e| e.lap_times_s.first().copied().unwrap_or(e.time_s) as f32),
-                    succ.len(),
                 ),
                 policy_loss: pl_sum / c,
                 value_loss: vl_sum / c,
-                entropy: self.model.entropy()?.to_scalar()?,
+                entropy: gaussian_entropy(self.model.log_std())?.to_scalar()?,
                 approx_kl: kl_sum / c,
                 clip_fraction: cf_sum / c,
                 explained_variance: explained_variance(&val_store, &ret),
                 env_steps_per_s: (per_iter as f64 / rollout_s) as f32,
                 update_samples_per_s: (samples as f64 / update_s.max(1e-9)) as f32,
                 lr,
-                ends: {
-                    let mut c = [0usize; 8];
-                    for e in &finished {
-                        let k = match e.end {
-                            EpisodeEnd::Finished => 0,
-                            EpisodeEnd::GateCollision(_) => 1,
-                            EpisodeEnd::Floor => 2,
-                            EpisodeEnd::OutOfBounds => 3,
-                            EpisodeEnd::MissedGate => 4,
-                            EpisodeEnd::WrongDirection => 5,
-                            EpisodeEnd::TimeLimit => 6,
-                            EpisodeEnd::Numerical => 7,
-                        };
-                        c[k] += 1;
-                    }
-                    c
-                },
+                env_summary: E::Episode::summary_columns()
+                    .iter()
+                    .map(|c| c.to_string())
+                    .zip(E::Episode::summarize(&finished))
+                    .collect(),
             };
             if let Some(w) = csv.as_deref_mut() {
                 writeln!(w, "{}", log.csv_row()).map_err(|e| PpoError::Io(e.to_string()))?;

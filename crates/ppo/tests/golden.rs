@@ -9,13 +9,18 @@
 //!   δ1 = 2 − 1.0 = 1.0                      A1 = 1.0
 //!   A0 = 1.4 + 0.72·1.0 = 2.12              A2 = 3.3 (new episode)
 //!
-//! Clipped surrogate with ε = 0.2 on three samples:
+//! Clipped surrogate with ε = 0.2 on three samples (the tensor function
+//! training calls):
 //!   ρ = e^{0.5} ≈ 1.6487, A = +1 → min(1.6487, 1.2)  =  1.2
 //!   ρ = e^{−0.5} ≈ 0.6065, A = +1 → min(0.6065, 0.8) =  0.6065
 //!   ρ = e^{0.5},           A = −2 → min(−3.2974, −2.4) = −3.2974
 //!   loss = −(1.2 + 0.6065 − 3.2974)/3 = 0.49697
 
-use ppo::{clipped_surrogate_loss, explained_variance, gae};
+use candle_core::{Device, Tensor};
+use ppo::{
+    clipped_surrogate_loss, explained_variance, gae, gaussian_entropy, gaussian_log_prob,
+    value_loss,
+};
 
 #[test]
 fn gae_matches_the_hand_computation() {
@@ -70,15 +75,68 @@ fn gae_keeps_envs_separate() {
     assert_eq!([a[0], a[2], a[4]], [b[0], b[1], b[2]]);
 }
 
+fn t(v: &[f32]) -> Tensor {
+    Tensor::from_slice(v, v.len(), &Device::Cpu).expect("a 1-D tensor")
+}
+
+fn scalar(x: Tensor) -> f32 {
+    x.to_scalar::<f32>().expect("a scalar")
+}
+
 #[test]
 fn clipped_loss_matches_the_hand_computation() {
-    let l = clipped_surrogate_loss(&[0.5, -0.5, 0.5], &[0.0, 0.0, 0.0], &[1.0, 1.0, -2.0], 0.2);
+    let (l, ratio) = clipped_surrogate_loss(
+        &t(&[0.5, -0.5, 0.5]),
+        &t(&[0.0; 3]),
+        &t(&[1.0, 1.0, -2.0]),
+        0.2,
+    )
+    .unwrap();
+    let l = scalar(l);
     assert!((l - 0.49697).abs() < 1e-4, "{l}");
-    // ρ = 1 everywhere: the loss is −mean(A).
-    assert_eq!(
-        clipped_surrogate_loss(&[0.3; 2], &[0.3; 2], &[1.0, 3.0], 0.2),
-        -2.0
+    let r: Vec<f32> = ratio.to_vec1().unwrap();
+    assert!(
+        (r[0] - 1.64872).abs() < 1e-4 && (r[1] - 0.60653).abs() < 1e-4,
+        "{r:?}"
     );
+    // ρ = 1 everywhere: the loss is −mean(A).
+    let (l, _) =
+        clipped_surrogate_loss(&t(&[0.3; 2]), &t(&[0.3; 2]), &t(&[1.0, 3.0]), 0.2).unwrap();
+    assert_eq!(scalar(l), -2.0);
+}
+
+/// Value loss, V = [1, 2], R = [0, 0]: unclipped ½·mean(1, 4) = 1.25; with
+/// V_old = [1.5, 2.5] and c = 0.2, V_clip = [1.3, 2.3], squared errors
+/// [1.69, 5.29] beat [1, 4]: ½·3.49 = 1.745.
+#[test]
+fn value_loss_matches_the_hand_computation() {
+    let (v, r) = (t(&[1.0, 2.0]), t(&[0.0, 0.0]));
+    let old = t(&[1.5, 2.5]);
+    assert!((scalar(value_loss(&v, &old, &r, None).unwrap()) - 1.25).abs() < 1e-6);
+    assert!((scalar(value_loss(&v, &old, &r, Some(0.2)).unwrap()) - 1.745).abs() < 1e-5);
+}
+
+/// N(0, 1) at 1 in each of two dimensions: 2·(−½ − ½ln 2π) = −2.837877;
+/// N(0, 2²) at 2: −½ − ln 2 − ½ln 2π = −2.112086. Entropy of N(0, 1):
+/// ½(1 + ln 2π) = 1.418939 per dimension.
+#[test]
+fn gaussian_log_density_and_entropy_match_the_closed_forms() {
+    let mean = Tensor::zeros((1, 2), candle_core::DType::F32, &Device::Cpu).unwrap();
+    let a = Tensor::from_slice(&[1.0f32, 1.0], (1, 2), &Device::Cpu).unwrap();
+    let lp: Vec<f32> = gaussian_log_prob(&mean, &t(&[0.0, 0.0]), &a)
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    assert!((lp[0] + 2.837877).abs() < 1e-5, "{lp:?}");
+    let a = Tensor::from_slice(&[2.0f32], (1, 1), &Device::Cpu).unwrap();
+    let mean = Tensor::zeros((1, 1), candle_core::DType::F32, &Device::Cpu).unwrap();
+    let lp: Vec<f32> = gaussian_log_prob(&mean, &t(&[2f32.ln()]), &a)
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    assert!((lp[0] + 2.112086).abs() < 1e-5, "{lp:?}");
+    let h = scalar(gaussian_entropy(&t(&[0.0, 0.0, 0.0])).unwrap());
+    assert!((h - 3.0 * 1.418939).abs() < 1e-5, "{h}");
 }
 
 #[test]

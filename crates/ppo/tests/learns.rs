@@ -3,9 +3,24 @@
 //! reward is −|x − 1| per step. A random policy earns about −1 per step;
 //! a trained one far more. Seeded, a few seconds on two cores.
 
-use policy_tcn::{MlpActorCritic, MlpConfig};
-use ppo::{Control, Ppo, PpoConfig};
-use race_env::{EpisodeEnd, EpisodeStats, RewardTerms, StepBuffers, VecEnv};
+use std::convert::Infallible;
+
+use ppo::{
+    Activation, ActorCritic, BoxSpace, Control, EpisodeStats, MlpPolicy, MlpPolicyConfig, Ppo,
+    PpoConfig, StepBuffers, VecEnv,
+};
+
+fn mlp(obs_dim: usize, action_dim: usize, hidden: Vec<usize>) -> MlpPolicy {
+    MlpPolicy::new(MlpPolicyConfig {
+        obs_dim,
+        action_dim,
+        hidden,
+        activation: Activation::Relu,
+        init_log_std: -0.5,
+        init_seed: 0,
+    })
+    .expect("a valid MLP configuration")
+}
 
 struct PointMass {
     x: Vec<f32>,
@@ -26,16 +41,18 @@ impl PointMass {
 }
 
 impl VecEnv for PointMass {
+    type Episode = EpisodeStats;
+    type Error = Infallible;
     fn num_envs(&self) -> usize {
         self.x.len()
     }
-    fn obs_dim(&self) -> usize {
-        2
+    fn observation_space(&self) -> BoxSpace {
+        BoxSpace::unbounded(2)
     }
-    fn action_dim(&self) -> usize {
-        1
+    fn action_space(&self) -> BoxSpace {
+        BoxSpace::uniform(1, -1.0, 1.0)
     }
-    fn reset(&mut self, obs: &mut [f32]) -> race_env::Result<()> {
+    fn reset(&mut self, obs: &mut [f32]) -> Result<(), Infallible> {
         for i in 0..self.x.len() {
             self.x[i] = 0.0;
             self.v[i] = 0.0;
@@ -45,10 +62,16 @@ impl VecEnv for PointMass {
         }
         Ok(())
     }
-    fn step(&mut self, actions: &[f32], out: &mut StepBuffers) -> race_env::Result<()> {
+    fn step(&mut self, actions: &[f32], out: &mut StepBuffers) -> Result<(), Infallible> {
         out.episodes.clear();
         for i in 0..self.x.len() {
-            let a = actions[i].clamp(-1.0, 1.0);
+            // PPO clamps into the action space before stepping.
+            assert!(
+                actions[i].abs() <= 1.0,
+                "action {} outside [-1, 1]",
+                actions[i]
+            );
+            let a = actions[i];
             self.v[i] = 0.9 * self.v[i] + 0.1 * a;
             self.x[i] += 0.1 * self.v[i] * 5.0;
             self.t[i] += 1;
@@ -62,17 +85,8 @@ impl VecEnv for PointMass {
                 out.final_obs[2 * i + 1] = self.v[i];
                 out.episodes.push(EpisodeStats {
                     env: i,
-                    end: EpisodeEnd::TimeLimit,
                     ret: self.ret[i],
-                    terms: RewardTerms::default(),
                     length: 50,
-                    time_s: 5.0,
-                    gates_passed: 0,
-                    target_gate: 0,
-                    lap_times_s: vec![],
-                    gate_in_view_fraction: 0.0,
-                    final_position_m: [self.x[i], 0.0, 0.0],
-                    min_gate_clearance_m: None,
                 });
                 self.x[i] = 0.0;
                 self.v[i] = 0.0;
@@ -89,13 +103,7 @@ impl VecEnv for PointMass {
 #[test]
 fn ppo_raises_the_return_on_a_point_mass() {
     let mut env = PointMass::new(32);
-    let model = MlpActorCritic::new(MlpConfig {
-        obs_dim: 2,
-        action_dim: 1,
-        hidden: vec![32, 32],
-        ..Default::default()
-    })
-    .unwrap();
+    let model = mlp(2, 1, vec![32, 32]);
     let cfg = PpoConfig {
         rollout_steps: 50,
         minibatch: 400,
@@ -126,18 +134,15 @@ fn ppo_raises_the_return_on_a_point_mass() {
         logs.iter()
             .all(|l| l.policy_loss.is_finite() && l.value_loss.is_finite())
     );
+    // The linear schedule starts at lr and ends exactly at 10 % of it.
+    assert_eq!(logs[0].lr, 3e-3);
+    assert_eq!(logs[logs.len() - 1].lr, 3e-3 * 0.1);
 }
 
 #[test]
 fn zero_total_steps_is_an_error_not_one_iteration() {
     let mut env = PointMass::new(4);
-    let model = MlpActorCritic::new(MlpConfig {
-        obs_dim: 2,
-        action_dim: 1,
-        hidden: vec![8],
-        ..Default::default()
-    })
-    .unwrap();
+    let model = mlp(2, 1, vec![8]);
     let mut ppo = Ppo::new(model, PpoConfig::default(), 1).unwrap();
     let mut iterations = 0;
     let r = ppo.train(&mut env, 0, None, |_, _| {
@@ -158,20 +163,22 @@ struct TerminalAtTheLimit {
 }
 
 impl VecEnv for TerminalAtTheLimit {
+    type Episode = EpisodeStats;
+    type Error = Infallible;
     fn num_envs(&self) -> usize {
         self.n
     }
-    fn obs_dim(&self) -> usize {
-        2
+    fn observation_space(&self) -> BoxSpace {
+        BoxSpace::unbounded(2)
     }
-    fn action_dim(&self) -> usize {
-        1
+    fn action_space(&self) -> BoxSpace {
+        BoxSpace::uniform(1, -1.0, 1.0)
     }
-    fn reset(&mut self, obs: &mut [f32]) -> race_env::Result<()> {
+    fn reset(&mut self, obs: &mut [f32]) -> Result<(), Infallible> {
         obs.fill(0.5);
         Ok(())
     }
-    fn step(&mut self, _actions: &[f32], out: &mut StepBuffers) -> race_env::Result<()> {
+    fn step(&mut self, _actions: &[f32], out: &mut StepBuffers) -> Result<(), Infallible> {
         out.episodes.clear();
         out.obs.fill(0.5);
         out.final_obs.fill(0.5);
@@ -185,13 +192,7 @@ impl VecEnv for TerminalAtTheLimit {
 #[test]
 fn a_terminated_step_is_never_bootstrapped_even_when_also_truncated() {
     let mut env = TerminalAtTheLimit { n: 16 };
-    let model = MlpActorCritic::new(MlpConfig {
-        obs_dim: 2,
-        action_dim: 1,
-        hidden: vec![16],
-        ..Default::default()
-    })
-    .unwrap();
+    let model = mlp(2, 1, vec![16]);
     let cfg = PpoConfig {
         rollout_steps: 16,
         minibatch: 256,
@@ -206,9 +207,9 @@ fn a_terminated_step_is_never_bootstrapped_even_when_also_truncated() {
     let obs = [0.5f32, 0.5];
     let v = ppo
         .model
-        .forward(&ppo.model.normalized_input(&obs).unwrap())
+        .forward(&ppo.model.input(&obs).unwrap())
         .unwrap()
-        .value
+        .1
         .to_vec1::<f32>()
         .unwrap()[0];
     assert!((v - 1.0).abs() < 0.2, "value {v}, expected 1");

@@ -1,5 +1,5 @@
 //! TOML round trip: every preset serialises to TOML and parses back equal,
-//! and the airframe files shipped in `configs/airframes/` are exactly the
+//! and the airframe files shipped in the crate's `airframes/` are exactly the
 //! presets, so a user editing a file starts from the documented values.
 
 use quad_dynamics::QuadParams;
@@ -16,7 +16,7 @@ fn presets_round_trip_through_toml() {
 
 #[test]
 fn shipped_airframe_files_match_the_presets() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/airframes");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("airframes");
     for name in QuadParams::PRESETS {
         let file = QuadParams::from_toml_file(dir.join(format!("{name}.toml"))).unwrap();
         assert_eq!(file, QuadParams::preset(name).unwrap(), "{name}");

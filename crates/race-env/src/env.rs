@@ -46,6 +46,7 @@ use std::sync::Arc;
 
 use gate_render::{CameraConfig, GateSpec, Pose};
 use glam::{DVec3, Mat3, Vec2, Vec3};
+use learn_core::{BoxSpace, VecEnv};
 use quad_dynamics::{Command, QuadModel, QuadParams, QuadState};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
@@ -471,57 +472,83 @@ pub struct EpisodeStats {
     pub min_gate_clearance_m: Option<f32>,
 }
 
-/// Buffers that [`VecEnv::step`] writes, preallocated by
-/// [`StepBuffers::new`].
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct StepBuffers {
-    /// Observations after the step (of the next episode for envs that were
-    /// reset), `[n × obs_dim]`.
-    pub obs: Vec<f32>,
-    /// Rewards, `[n]`.
-    pub rewards: Vec<f32>,
-    /// Episode ended by a terminal event (crash or finish), `[n]`. A
-    /// terminated step is never bootstrapped.
-    pub terminated: Vec<bool>,
-    /// Episode cut by the time limit, `[n]`: bootstrapped from
-    /// `final_obs` unless also `terminated` (an env may set both when the
-    /// limit falls on a terminal step; this crate's env sets one).
-    pub truncated: Vec<bool>,
-    /// For envs that ended: the last observation of the old episode (to
-    /// bootstrap truncated episodes), `[n × obs_dim]`; stale elsewhere.
-    pub final_obs: Vec<f32>,
-    /// Episodes that ended in this step.
-    pub episodes: Vec<EpisodeStats>,
-}
+/// The buffers [`RaceVecEnv`]'s [`VecEnv::step`] writes: the generic
+/// [`learn_core::StepBuffers`] with racing episodes. This crate's env sets
+/// `terminated` on a crash or a finish and `truncated` at the time limit,
+/// never both.
+pub type StepBuffers = learn_core::StepBuffers<EpisodeStats>;
 
-impl StepBuffers {
-    /// Buffers for `n` envs with observations of `obs_dim` floats.
-    pub fn new(n: usize, obs_dim: usize) -> Self {
-        Self {
-            obs: vec![0.0; n * obs_dim],
-            rewards: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
-            final_obs: vec![0.0; n * obs_dim],
-            episodes: Vec::new(),
-        }
+/// The columns [`EpisodeStats`] summarises a batch into (training logs).
+const SUMMARY_COLUMNS: [&str; 10] = [
+    "success_rate",
+    "lap_time_s",
+    "finished",
+    "gate_collision",
+    "floor",
+    "out_of_bounds",
+    "missed_gate",
+    "wrong_direction",
+    "time_limit",
+    "numerical",
+];
+
+impl learn_core::Episode for EpisodeStats {
+    fn env(&self) -> usize {
+        self.env
     }
-}
 
-/// A batch of environments stepped together (gym-style, auto-reset).
-pub trait VecEnv {
-    /// Number of environments.
-    fn num_envs(&self) -> usize;
-    /// Floats per observation.
-    fn obs_dim(&self) -> usize;
-    /// Floats per action.
-    fn action_dim(&self) -> usize;
-    /// Resets every env and writes the first observations (`[n × obs_dim]`).
-    fn reset(&mut self, obs: &mut [f32]) -> Result<()>;
-    /// Steps every env with `actions` (`[n × action_dim]`) and writes `out`;
-    /// finished episodes are reset automatically and reported in
-    /// `out.episodes`.
-    fn step(&mut self, actions: &[f32], out: &mut StepBuffers) -> Result<()>;
+    fn ret(&self) -> f32 {
+        self.ret
+    }
+
+    fn length(&self) -> u32 {
+        self.length
+    }
+
+    fn summary_columns() -> &'static [&'static str] {
+        &SUMMARY_COLUMNS
+    }
+
+    /// Success rate (episodes that flew every lap), their mean first-lap
+    /// time (s; NaN if none: with starts spread along the track these
+    /// include partial laps, the evaluation protocol's do not), and how the
+    /// episodes ended (counts).
+    fn summarize(episodes: &[Self]) -> Vec<f64> {
+        let done: Vec<&Self> = episodes
+            .iter()
+            .filter(|e| e.end == EpisodeEnd::Finished)
+            .collect();
+        let success = if episodes.is_empty() {
+            0.0
+        } else {
+            done.len() as f64 / episodes.len() as f64
+        };
+        let lap = if done.is_empty() {
+            f64::NAN
+        } else {
+            done.iter()
+                .map(|e| e.lap_times_s.first().copied().unwrap_or(e.time_s))
+                .sum::<f64>()
+                / done.len() as f64
+        };
+        let mut ends = [0.0; 8];
+        for e in episodes {
+            let k = match e.end {
+                EpisodeEnd::Finished => 0,
+                EpisodeEnd::GateCollision(_) => 1,
+                EpisodeEnd::Floor => 2,
+                EpisodeEnd::OutOfBounds => 3,
+                EpisodeEnd::MissedGate => 4,
+                EpisodeEnd::WrongDirection => 5,
+                EpisodeEnd::TimeLimit => 6,
+                EpisodeEnd::Numerical => 7,
+            };
+            ends[k] += 1.0;
+        }
+        let mut v = vec![success, lap];
+        v.extend(ends);
+        v
+    }
 }
 
 /// State of one env.
@@ -1049,9 +1076,23 @@ fn check_len(what: &'static str, got: usize, expected: usize) -> Result<()> {
     }
 }
 
+/// The racing env as a generic [`VecEnv`]: observations unbounded
+/// (teacher or student state, per [`EnvConfig::obs_kind`]), actions
+/// normalised to [−1, 1] ([`ActionMapping`]).
 impl VecEnv for RaceVecEnv {
+    type Episode = EpisodeStats;
+    type Error = RaceError;
+
     fn num_envs(&self) -> usize {
         self.envs.len()
+    }
+
+    fn observation_space(&self) -> BoxSpace {
+        BoxSpace::unbounded(self.obs_dim())
+    }
+
+    fn action_space(&self) -> BoxSpace {
+        BoxSpace::uniform(ACTION_DIM, -1.0, 1.0)
     }
 
     fn obs_dim(&self) -> usize {

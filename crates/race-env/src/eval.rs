@@ -3,7 +3,7 @@
 //! (mean ± std over successful episodes), success rate, and the reason of
 //! every failure, optionally under disturbances.
 
-use gate_render::{DistractorConfig, ImageBatch, RenderSettings, Renderer, RendererConfig};
+use gate_render::{DistractorConfig, ImageBatch, RenderSettings};
 use serde::{Deserialize, Serialize};
 
 use crate::env::{
@@ -202,25 +202,66 @@ impl EvalReport {
     }
 }
 
+/// The renderer the evaluation draws camera images with.
+#[cfg(feature = "render")]
+type ImageRenderer = gate_render::Renderer;
+
+/// Without the `render` feature there is no renderer: the type has no value.
+#[cfg(not(feature = "render"))]
+enum ImageRenderer {}
+
+#[cfg(not(feature = "render"))]
+impl ImageRenderer {
+    fn set_scene(&mut self, _: &gate_render::Scene) -> Result<()> {
+        match *self {}
+    }
+
+    fn render_into(
+        &mut self,
+        _: &[gate_render::Pose],
+        _: &RenderSettings,
+        _: &mut ImageBatch,
+    ) -> Result<()> {
+        match *self {}
+    }
+}
+
 /// Runs the protocol; renders camera images (one renderer, created here)
-/// only if the policy needs them.
+/// only if the policy needs them. Built without the `render` feature, a
+/// policy that needs images is an error.
 pub fn evaluate(policy: &mut dyn Policy, cfg: &EvalConfig) -> Result<EvalReport> {
-    let mut renderer = if policy.needs_images() {
-        Some(Renderer::new(RendererConfig {
-            camera: cfg.env.camera,
-            ..Default::default()
-        })?)
-    } else {
-        None
-    };
-    evaluate_with_renderer(policy, cfg, renderer.as_mut())
+    #[cfg(feature = "render")]
+    {
+        let mut renderer = if policy.needs_images() {
+            Some(gate_render::Renderer::new(gate_render::RendererConfig {
+                camera: cfg.env.camera,
+                ..Default::default()
+            })?)
+        } else {
+            None
+        };
+        run_protocol(policy, cfg, renderer.as_mut())
+    }
+    #[cfg(not(feature = "render"))]
+    {
+        run_protocol(policy, cfg, None)
+    }
 }
 
 /// [`evaluate`] with a caller-provided renderer (reused across calls).
+#[cfg(feature = "render")]
 pub fn evaluate_with_renderer(
     policy: &mut dyn Policy,
     cfg: &EvalConfig,
-    mut renderer: Option<&mut Renderer>,
+    renderer: Option<&mut gate_render::Renderer>,
+) -> Result<EvalReport> {
+    run_protocol(policy, cfg, renderer)
+}
+
+fn run_protocol(
+    policy: &mut dyn Policy,
+    cfg: &EvalConfig,
+    mut renderer: Option<&mut ImageRenderer>,
 ) -> Result<EvalReport> {
     if cfg.episodes == 0 {
         return Err(RaceError::InvalidConfig {
@@ -237,7 +278,11 @@ pub fn evaluate_with_renderer(
     if policy.needs_images() {
         let r = renderer.as_deref_mut().ok_or_else(|| RaceError::Policy {
             policy: policy.name(),
-            message: "needs images but no renderer was given".into(),
+            message: if cfg!(feature = "render") {
+                "needs images but no renderer was given".into()
+            } else {
+                "needs images, but race-env was built without its `render` feature".into()
+            },
         })?;
         r.set_scene(&cfg.env.track.scene().with_distractors(&cfg.distractors))?;
     }

@@ -13,10 +13,12 @@ pub use collision::{StepJudgement, judge_segment};
 pub use env::{
     ACTION_DIM, ActionMapping, Disturbances, EnvConfig, EpisodeEnd, EpisodeStats, InitConfig,
     ObsKind, ProgressMode, RaceVecEnv, RewardConfig, RewardTerms, STUDENT_LAYOUT,
-    STUDENT_STATE_DIM, StepBuffers, TEACHER_LAYOUT, TEACHER_OBS_DIM, VecEnv, student_slice,
-    teacher_slice,
+    STUDENT_STATE_DIM, StepBuffers, TEACHER_LAYOUT, TEACHER_OBS_DIM, student_slice, teacher_slice,
 };
 pub use error::{RaceError, Result};
-pub use eval::{EvalConfig, EvalReport, Failure, evaluate, evaluate_with_renderer};
+#[cfg(feature = "render")]
+pub use eval::evaluate_with_renderer;
+pub use eval::{EvalConfig, EvalReport, Failure, evaluate};
+pub use learn_core::{self, BoxSpace, VecEnv};
 pub use policy::{Policy, PolicyInput, Privileged};
 pub use track::{DRONE_RADIUS_M, Gate, StartPose, Track, WorldBox};

@@ -2,7 +2,7 @@
 //!
 //! Angles in files are degrees; a gate's yaw is the heading of its
 //! traversal direction (its local x axis), applied as yaw, then pitch, then
-//! roll (Z-Y-X). Tracks load from TOML (`configs/tracks/*.toml` ships the
+//! roll (Z-Y-X). Tracks load from TOML (`tracks/*.toml` of this crate ships the
 //! built-ins) and are checked by [`Track::validate`].
 
 use gate_render::{GateSpec, Pose, RoomSpec, Scene};

@@ -1,5 +1,5 @@
 //! Tracks: the built-ins survive a TOML round trip, the files shipped in
-//! `configs/tracks/` are exactly the built-ins, and every bad-track case
+//! the crate's `tracks/` are exactly the built-ins, and every bad-track case
 //! (fewer than two gates, non-finite numbers, a gate outside the world box,
 //! a start touching a gate frame, zero laps) is a typed error naming the
 //! field.
@@ -8,7 +8,7 @@ use race_env::{RaceError, Track};
 
 #[test]
 fn built_ins_round_trip_and_match_the_shipped_files() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/tracks");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tracks");
     for name in Track::BUILT_IN {
         let t = Track::built_in(name).unwrap();
         t.validate().unwrap();
@@ -17,7 +17,7 @@ fn built_ins_round_trip_and_match_the_shipped_files() {
         let file = Track::from_toml_file(dir.join(format!("{name}.toml"))).unwrap();
         assert_eq!(
             file, t,
-            "{name}: configs/tracks/{name}.toml differs from the built-in"
+            "{name}: tracks/{name}.toml differs from the built-in"
         );
     }
 }
