@@ -5,8 +5,9 @@
 
 Needs `pip install stable-baselines3 gymnasium` (torch). Same network
 (separate 64-64 tanh actor and critic, state-independent log-std starting
-at 0), same PPO settings, 8 envs; evaluation: the mean action over 20
-episodes from held-out seeds.
+at 0), same PPO settings (SB3's value loss is twice ours, so its vf_coef
+is half of ours), 8 envs; evaluation: the mean action over 20 episodes
+from held-out seeds. TORCH_THREADS sets torch's thread count (default 2).
 """
 import argparse
 import json
@@ -24,7 +25,7 @@ p.add_argument("--steps", type=int, default=200_000)
 p.add_argument("--envs", type=int, default=8)
 p.add_argument("--out")
 a = p.parse_args()
-torch.set_num_threads(2)
+torch.set_num_threads(int(__import__("os").environ.get("TORCH_THREADS", "2")))
 
 env = make_vec_env("Pendulum-v1", n_envs=a.envs, seed=a.seed)
 model = PPO(
@@ -36,7 +37,7 @@ model = PPO(
     gamma=0.9,
     gae_lambda=0.95,
     clip_range=0.2,
-    vf_coef=0.5,
+    vf_coef=0.25,  # SB3 weighs mean((V - R)^2); ours 0.5 x that: our vf_coef 0.5 is SB3 0.25
     ent_coef=0.0,
     max_grad_norm=0.5,
     learning_rate=1e-3,
