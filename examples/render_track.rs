@@ -37,7 +37,7 @@ fn main() -> Result<()> {
     // A path through the gate centres; the camera looks at the next gate
     // with a forward pitch of 25° (a drone accelerating toward it).
     let n_views = 24;
-    let gates: Vec<Vec3> = scene.gates.iter().map(|g| g.pose.position).collect();
+    let gates: Vec<Vec3> = scene.gates.iter().map(|g| g.position()).collect();
     let mut poses = Vec::with_capacity(n_views);
     for k in 0..n_views {
         let s = k as f32 / n_views as f32 * gates.len() as f32;

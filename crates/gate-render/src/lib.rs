@@ -13,5 +13,5 @@ pub use error::{RenderError, Result};
 pub use image::ImageBatch;
 #[cfg(feature = "gpu")]
 pub use renderer::Renderer;
-pub use scene::{DistractorConfig, GATE_BLUE, GateSpec, GateTruth, OrientedBox, RoomSpec, Scene};
+pub use scene::{DistractorConfig, GATE_BLUE, Gate, GateTruth, OrientedBox, Scene, WorldBox};
 pub use settings::{BackendPreference, RenderSettings, RendererConfig};

@@ -12,13 +12,23 @@ use crate::error::{RenderError, Result};
 /// The gates' blue (linear RGB in [0, 1]).
 pub const GATE_BLUE: [f32; 3] = [0.10, 0.25, 0.85];
 
-/// A square racing gate. Its local frame: x is the direction of traversal
-/// (the gate's normal), y and z span the opening, origin at the centre.
+/// A square racing gate, as tracks write it: the centre of its opening and
+/// the heading, pitch and roll of its traversal direction (degrees, applied
+/// as yaw, then pitch, then roll: Z-Y-X), and its sizes. Its local frame
+/// ([`Gate::pose`]): x is the direction of traversal (the gate's normal), y
+/// and z span the opening, origin at the centre. This one type serves the
+/// renderer, the environment's physics and the track files.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct GateSpec {
-    /// World pose of the gate's centre.
-    pub pose: Pose,
+#[serde(default, deny_unknown_fields)]
+pub struct Gate {
+    /// Centre of the opening (m).
+    pub position_m: [f32; 3],
+    /// Heading of the traversal direction (deg).
+    pub yaw_deg: f32,
+    /// Pitch of the traversal direction (deg) (default: 0, upright).
+    pub pitch_deg: f32,
+    /// Roll about the traversal direction (deg) (default: 0).
+    pub roll_deg: f32,
     /// Side of the square opening (m) (default: 1.5).
     pub opening_m: f32,
     /// Width of the frame around the opening (m) (default: 0.25).
@@ -27,10 +37,13 @@ pub struct GateSpec {
     pub depth_m: f32,
 }
 
-impl Default for GateSpec {
+impl Default for Gate {
     fn default() -> Self {
         Self {
-            pose: Pose::IDENTITY,
+            position_m: [0.0; 3],
+            yaw_deg: 0.0,
+            pitch_deg: 0.0,
+            roll_deg: 0.0,
             opening_m: 1.5,
             frame_width_m: 0.25,
             depth_m: 0.2,
@@ -77,7 +90,50 @@ impl OrientedBox {
     }
 }
 
-impl GateSpec {
+impl Gate {
+    /// An upright gate at `position_m` whose traversal direction has heading
+    /// `yaw_deg`, with the default sizes.
+    pub fn upright(position_m: [f32; 3], yaw_deg: f32) -> Self {
+        Self {
+            position_m,
+            yaw_deg,
+            ..Default::default()
+        }
+    }
+
+    /// Centre of the opening (m).
+    pub fn position(&self) -> Vec3 {
+        Vec3::from_array(self.position_m)
+    }
+
+    /// World pose of the gate (x = traversal direction).
+    pub fn pose(&self) -> Pose {
+        Pose::new(
+            self.position(),
+            Quat::from_euler(
+                glam::EulerRot::ZYX,
+                self.yaw_deg.to_radians(),
+                self.pitch_deg.to_radians(),
+                self.roll_deg.to_radians(),
+            ),
+        )
+    }
+
+    /// Whether every number is finite.
+    pub fn is_finite(&self) -> bool {
+        self.position_m.iter().all(|v| v.is_finite())
+            && [
+                self.yaw_deg,
+                self.pitch_deg,
+                self.roll_deg,
+                self.opening_m,
+                self.frame_width_m,
+                self.depth_m,
+            ]
+            .iter()
+            .all(|v| v.is_finite())
+    }
+
     /// Half of the outer side of the frame (m).
     pub fn outer_half_m(&self) -> f32 {
         0.5 * self.opening_m + self.frame_width_m
@@ -101,8 +157,9 @@ impl GateSpec {
             (Vec3::new(0.0, o + 0.5 * w, 0.0), Vec3::new(d, 0.5 * w, o)),
             (Vec3::new(0.0, -o - 0.5 * w, 0.0), Vec3::new(d, 0.5 * w, o)),
         ];
+        let pose = self.pose();
         local.map(|(c, h)| OrientedBox {
-            pose: Pose::new(self.pose.transform_point(c), self.pose.rotation),
+            pose: Pose::new(pose.transform_point(c), pose.rotation),
             half_extents: h,
         })
     }
@@ -111,29 +168,31 @@ impl GateSpec {
     /// approach side: top-left, top-right, bottom-right, bottom-left.
     pub fn opening_corners(&self) -> [Vec3; 4] {
         let o = 0.5 * self.opening_m;
+        let pose = self.pose();
         [
             Vec3::new(0.0, o, o),
             Vec3::new(0.0, -o, o),
             Vec3::new(0.0, -o, -o),
             Vec3::new(0.0, o, -o),
         ]
-        .map(|c| self.pose.transform_point(c))
+        .map(|c| pose.transform_point(c))
     }
 
     /// Outer corners of the frame in the world (same order).
     pub fn outer_corners(&self) -> [Vec3; 4] {
         let o = self.outer_half_m();
+        let pose = self.pose();
         [
             Vec3::new(0.0, o, o),
             Vec3::new(0.0, -o, o),
             Vec3::new(0.0, -o, -o),
             Vec3::new(0.0, o, -o),
         ]
-        .map(|c| self.pose.transform_point(c))
+        .map(|c| pose.transform_point(c))
     }
 
     fn validate(&self, index: usize) -> Result<()> {
-        if !self.pose.is_valid() {
+        if !self.is_finite() {
             return Err(RenderError::NonFiniteGate { index });
         }
         for (field, v) in [
@@ -152,34 +211,43 @@ impl GateSpec {
     }
 }
 
-/// The warehouse: an axis-aligned room with the floor at `z = 0`.
+/// The room: an axis-aligned box whose bottom face is the floor. It is the
+/// rendered warehouse and, in `race-env`, the flyable volume (a track's
+/// `[world_box]`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct RoomSpec {
-    /// Room size along x, y, z (m) (default: [30, 20, 8]).
-    pub size_m: [f32; 3],
-    /// Centre of the floor (m) (default: origin).
-    pub floor_center_m: [f32; 2],
+#[serde(default, deny_unknown_fields)]
+pub struct WorldBox {
+    /// Lowest corner (m) (default: [−15, −10, 0]).
+    pub min_m: [f32; 3],
+    /// Highest corner (m) (default: [15, 10, 8]).
+    pub max_m: [f32; 3],
 }
 
-impl Default for RoomSpec {
+impl Default for WorldBox {
     fn default() -> Self {
         Self {
-            size_m: [30.0, 20.0, 8.0],
-            floor_center_m: [0.0, 0.0],
+            min_m: [-15.0, -10.0, 0.0],
+            max_m: [15.0, 10.0, 8.0],
         }
     }
 }
 
-impl RoomSpec {
-    /// Lowest and highest corner of the room.
+impl WorldBox {
+    /// Lowest and highest corner.
     pub fn bounds(&self) -> (Vec3, Vec3) {
-        let [sx, sy, sz] = self.size_m;
-        let [cx, cy] = self.floor_center_m;
-        (
-            Vec3::new(cx - 0.5 * sx, cy - 0.5 * sy, 0.0),
-            Vec3::new(cx + 0.5 * sx, cy + 0.5 * sy, sz),
-        )
+        (Vec3::from_array(self.min_m), Vec3::from_array(self.max_m))
+    }
+
+    /// Size along x, y, z (m).
+    pub fn size_m(&self) -> [f32; 3] {
+        let (lo, hi) = self.bounds();
+        (hi - lo).to_array()
+    }
+
+    /// Whether `p` is inside, at least `margin` from every face.
+    pub fn contains(&self, p: Vec3, margin: f32) -> bool {
+        let (lo, hi) = self.bounds();
+        p.cmpge(lo + margin).all() && p.cmple(hi - margin).all()
     }
 }
 
@@ -252,9 +320,9 @@ pub struct Distractor {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Scene {
     /// The racing gates.
-    pub gates: Vec<GateSpec>,
+    pub gates: Vec<Gate>,
     /// The warehouse.
-    pub room: RoomSpec,
+    pub room: WorldBox,
     /// Distractors, placed by [`Scene::with_distractors`].
     pub distractors: Vec<Distractor>,
 }
@@ -375,24 +443,19 @@ impl Scene {
     pub fn demo_circle() -> Self {
         let gates = (0..6)
             .map(|k| {
-                let th = (-90.0f32 + 60.0 * k as f32).to_radians();
-                GateSpec {
-                    pose: Pose::from_yaw(
-                        Vec3::new(6.0 * th.cos(), 6.0 * th.sin(), 2.5),
-                        th + std::f32::consts::FRAC_PI_2,
-                    ),
-                    ..Default::default()
-                }
+                let th_deg = -90.0f32 + 60.0 * k as f32;
+                let th = th_deg.to_radians();
+                Gate::upright([6.0 * th.cos(), 6.0 * th.sin(), 2.5], th_deg + 90.0)
             })
             .collect();
         Self::new(gates)
     }
 
     /// A scene of these gates in the default warehouse, no distractors.
-    pub fn new(gates: Vec<GateSpec>) -> Self {
+    pub fn new(gates: Vec<Gate>) -> Self {
         Self {
             gates,
-            room: RoomSpec::default(),
+            room: WorldBox::default(),
             distractors: Vec::new(),
         }
     }
@@ -402,15 +465,14 @@ impl Scene {
         for (i, g) in self.gates.iter().enumerate() {
             g.validate(i)?;
         }
-        if self
-            .room
-            .size_m
-            .iter()
-            .any(|s| !(s.is_finite() && *s > 0.0))
-        {
+        let size = self.room.size_m();
+        if size.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
             return Err(RenderError::InvalidConfig {
-                field: "room.size_m",
-                reason: format!("must be positive and finite, got {:?}", self.room.size_m),
+                field: "room",
+                reason: format!(
+                    "max_m must exceed min_m on every axis, both finite, got {:?} .. {:?}",
+                    self.room.min_m, self.room.max_m
+                ),
             });
         }
         Ok(())
@@ -487,7 +549,7 @@ impl Scene {
                 if self
                     .gates
                     .iter()
-                    .all(|g| g.pose.position.distance(pos) > 1.5 + half.max_element())
+                    .all(|g| g.position().distance(pos) > 1.5 + half.max_element())
                 {
                     break;
                 }
@@ -523,7 +585,7 @@ impl Scene {
                 box_mesh(&b, GATE_BLUE, &mut v);
             }
             let r = Vec3::new(0.5 * g.depth_m, g.outer_half_m(), g.outer_half_m()).length();
-            v.end(first, g.pose.position, r);
+            v.end(first, g.position(), r);
         }
         for d in &self.distractors {
             let b = OrientedBox {
@@ -575,7 +637,8 @@ impl Scene {
                 let corners = g
                     .opening_corners()
                     .map(|c| camera.project(world_from_body, c));
-                let center = camera.project(world_from_body, g.pose.position);
+                let pose = g.pose();
+                let center = camera.project(world_from_body, pose.position);
                 // Sample points along the frame's centre line (16 of them).
                 let r = 0.5 * g.opening_m + 0.5 * g.frame_width_m;
                 let mut samples = Vec::with_capacity(16);
@@ -589,7 +652,7 @@ impl Scene {
                         2 => (-f * r, -r),
                         _ => (-r, f * r),
                     };
-                    samples.push(g.pose.transform_point(Vec3::new(0.0, y, z)));
+                    samples.push(pose.transform_point(Vec3::new(0.0, y, z)));
                 }
                 let occluders = self.occluders(gi);
                 let mut in_frame_n = 0;
@@ -615,10 +678,8 @@ impl Scene {
                 let mut any_front = false;
                 for c in g.outer_corners() {
                     for dx in [-0.5 * g.depth_m, 0.5 * g.depth_m] {
-                        let p = camera.project(
-                            world_from_body,
-                            c + g.pose.rotation * Vec3::new(dx, 0.0, 0.0),
-                        );
+                        let p = camera
+                            .project(world_from_body, c + pose.rotation * Vec3::new(dx, 0.0, 0.0));
                         if p.in_front {
                             any_front = true;
                             bb[0] = bb[0].min(p.pixel.x);
@@ -781,17 +842,17 @@ fn sphere_mesh(b: &OrientedBox, color: [f32; 3], rings: usize, segments: usize, 
     }
 }
 
-fn room_mesh(room: &RoomSpec, out: &mut Mesh) {
+fn room_mesh(room: &WorldBox, out: &mut Mesh) {
     let (lo, hi) = room.bounds();
     let c = |x: f32, y: f32, z: f32| Vec3::new(x, y, z);
     // Faces point inward.
     push_quad(
         out,
         [
-            c(lo.x, lo.y, 0.0),
-            c(hi.x, lo.y, 0.0),
-            c(hi.x, hi.y, 0.0),
-            c(lo.x, hi.y, 0.0),
+            c(lo.x, lo.y, lo.z),
+            c(hi.x, lo.y, lo.z),
+            c(hi.x, hi.y, lo.z),
+            c(lo.x, hi.y, lo.z),
         ],
         [0.55, 0.53, 0.50],
         material::FLOOR,
@@ -810,8 +871,8 @@ fn room_mesh(room: &RoomSpec, out: &mut Mesh) {
     let walls = [
         (
             [
-                c(lo.x, lo.y, 0.0),
-                c(lo.x, hi.y, 0.0),
+                c(lo.x, lo.y, lo.z),
+                c(lo.x, hi.y, lo.z),
                 c(lo.x, hi.y, hi.z),
                 c(lo.x, lo.y, hi.z),
             ],
@@ -819,8 +880,8 @@ fn room_mesh(room: &RoomSpec, out: &mut Mesh) {
         ),
         (
             [
-                c(hi.x, hi.y, 0.0),
-                c(hi.x, lo.y, 0.0),
+                c(hi.x, hi.y, lo.z),
+                c(hi.x, lo.y, lo.z),
                 c(hi.x, lo.y, hi.z),
                 c(hi.x, hi.y, hi.z),
             ],
@@ -828,8 +889,8 @@ fn room_mesh(room: &RoomSpec, out: &mut Mesh) {
         ),
         (
             [
-                c(hi.x, lo.y, 0.0),
-                c(lo.x, lo.y, 0.0),
+                c(hi.x, lo.y, lo.z),
+                c(lo.x, lo.y, lo.z),
                 c(lo.x, lo.y, hi.z),
                 c(hi.x, lo.y, hi.z),
             ],
@@ -837,8 +898,8 @@ fn room_mesh(room: &RoomSpec, out: &mut Mesh) {
         ),
         (
             [
-                c(lo.x, hi.y, 0.0),
-                c(hi.x, hi.y, 0.0),
+                c(lo.x, hi.y, lo.z),
+                c(hi.x, hi.y, lo.z),
                 c(hi.x, hi.y, hi.z),
                 c(lo.x, hi.y, hi.z),
             ],
@@ -856,10 +917,7 @@ mod tests {
 
     #[test]
     fn distractors_are_seeded_and_never_move_gates() {
-        let gates = vec![GateSpec {
-            pose: Pose::from_yaw(Vec3::new(3.0, 0.0, 2.0), 0.0),
-            ..Default::default()
-        }];
+        let gates = vec![Gate::upright([3.0, 0.0, 2.0], 0.0)];
         let cfg = DistractorConfig {
             blue_boxes: 10,
             random_objects: 10,

@@ -85,7 +85,7 @@ fn bad_poses_batches_and_scenes_are_rejected() {
         Err(RenderError::NonFinitePose { index: 0 })
     ));
     let mut bad_gate = gate(Vec3::ZERO, 0.0);
-    bad_gate.pose.position.z = f32::INFINITY;
+    bad_gate.position_m[2] = f32::INFINITY;
     assert!(matches!(
         r.set_scene(&Scene::new(vec![gate(Vec3::ONE, 0.0), bad_gate])),
         Err(RenderError::NonFiniteGate { index: 1 })
@@ -112,7 +112,7 @@ fn bad_poses_batches_and_scenes_are_rejected() {
 
 #[test]
 fn distractor_counts_are_bounded_and_small_rooms_do_not_panic() {
-    use gate_render::{DistractorConfig, RoomSpec, Scene};
+    use gate_render::{DistractorConfig, Scene, WorldBox};
     for (boxes, objects) in [(usize::MAX, 1), (1_000_000_000, 0), (0, 1001)] {
         let cfg = DistractorConfig {
             blue_boxes: boxes,
@@ -137,9 +137,9 @@ fn distractor_counts_are_bounded_and_small_rooms_do_not_panic() {
     );
     // A room 1.5 m wide: placement falls back to the centre line.
     let scene = Scene {
-        room: RoomSpec {
-            size_m: [1.5, 1.5, 3.0],
-            floor_center_m: [0.0, 0.0],
+        room: WorldBox {
+            min_m: [-0.75, -0.75, 0.0],
+            max_m: [0.75, 0.75, 3.0],
         },
         ..Scene::default()
     };
@@ -168,8 +168,8 @@ fn ground_truth_with_the_camera_at_a_gate_centre_is_finite() {
         (0.0, -std::f32::consts::FRAC_PI_2),
     ] {
         let body = Pose {
-            position: gate.pose.position,
-            rotation: gate.pose.rotation
+            position: gate.pose().position,
+            rotation: gate.pose().rotation
                 * Quat::from_rotation_z(yaw)
                 * Quat::from_rotation_y(pitch),
         };

@@ -1,17 +1,17 @@
 //! Collision and gate-crossing geometry (parry3d for sphere–frame tests).
 
-use gate_render::GateSpec;
+use gate_render::Gate;
 use glam::Vec3;
 use parry3d::math::Pose as PPose;
 use parry3d::shape::{Ball, Cuboid};
 
 /// Whether a sphere of radius `radius` at `p` touches any of the gate's four
 /// frame boxes (parry3d ball–cuboid intersection).
-pub fn touches_frame(gate: &GateSpec, p: Vec3, radius: f32) -> bool {
+pub fn touches_frame(gate: &Gate, p: Vec3, radius: f32) -> bool {
     // Broad phase: farther than the frame's bounding sphere plus radius.
     let reach =
         Vec3::new(0.5 * gate.depth_m, gate.outer_half_m(), gate.outer_half_m()).length() + radius;
-    if p.distance_squared(gate.pose.position) > reach * reach {
+    if p.distance_squared(gate.position()) > reach * reach {
         return false;
     }
     let ball = Ball::new(radius);
@@ -41,9 +41,10 @@ pub enum Crossing {
 /// Where the segment `a → b` crosses the gate's plane, in the gate frame,
 /// and whether it goes forward (along the traversal axis); `None` when it
 /// does not cross it.
-fn plane_hit(gate: &GateSpec, a: Vec3, b: Vec3) -> Option<(Vec3, bool)> {
-    let la = gate.pose.inverse_transform_point(a);
-    let lb = gate.pose.inverse_transform_point(b);
+fn plane_hit(gate: &Gate, a: Vec3, b: Vec3) -> Option<(Vec3, bool)> {
+    let pose = gate.pose();
+    let la = pose.inverse_transform_point(a);
+    let lb = pose.inverse_transform_point(b);
     if (la.x < 0.0) == (lb.x < 0.0) || la.x == lb.x {
         return None;
     }
@@ -56,7 +57,7 @@ fn plane_hit(gate: &GateSpec, a: Vec3, b: Vec3) -> Option<(Vec3, bool)> {
 /// (m; negative: it overlaps the frame there), `None` when the segment does
 /// not cross the plane. The closest-pass metric of
 /// [`crate::EpisodeStats::min_gate_clearance_m`].
-pub fn pass_clearance_m(gate: &GateSpec, a: Vec3, b: Vec3, radius: f32) -> Option<f32> {
+pub fn pass_clearance_m(gate: &Gate, a: Vec3, b: Vec3, radius: f32) -> Option<f32> {
     plane_hit(gate, a, b)
         .map(|(hit, _)| 0.5 * gate.opening_m - hit.y.abs().max(hit.z.abs()) - radius)
 }
@@ -64,7 +65,7 @@ pub fn pass_clearance_m(gate: &GateSpec, a: Vec3, b: Vec3, radius: f32) -> Optio
 /// Classifies the segment `a → b` against the gate's plane (`x = 0` in the
 /// gate frame). Crossings farther than `miss_margin_m` outside the frame are
 /// ignored (`None`), so the gate's plane does not cut the whole room.
-pub fn crossing(gate: &GateSpec, a: Vec3, b: Vec3, miss_margin_m: f32) -> Crossing {
+pub fn crossing(gate: &Gate, a: Vec3, b: Vec3, miss_margin_m: f32) -> Crossing {
     let Some((hit, forward)) = plane_hit(gate, a, b) else {
         return Crossing::None;
     };
@@ -88,7 +89,7 @@ pub fn crossing(gate: &GateSpec, a: Vec3, b: Vec3, miss_margin_m: f32) -> Crossi
 /// boxes (negative inside one) and the nearest point on that box's surface
 /// (parry3d point projection). The planner's keep-out constraints come from
 /// it.
-pub fn frame_distance_m(gate: &GateSpec, p: Vec3) -> (f32, Vec3) {
+pub fn frame_distance_m(gate: &Gate, p: Vec3) -> (f32, Vec3) {
     use parry3d::query::PointQuery;
     let mut best = (f32::INFINITY, p);
     for b in gate.frame_boxes() {
@@ -127,7 +128,7 @@ pub struct StepJudgement {
 /// step that finishes the last lap overrides the finish.
 pub fn judge_segment(
     track: &crate::Track,
-    gates: &[GateSpec],
+    gates: &[Gate],
     passed: usize,
     p0: Vec3,
     p1: Vec3,

@@ -44,7 +44,7 @@
 
 use std::sync::Arc;
 
-use gate_render::{CameraConfig, GateSpec, Pose};
+use gate_render::{CameraConfig, Gate, Pose};
 use glam::{DVec3, Mat3, Vec2, Vec3};
 use learn_core::{BoxSpace, VecEnv};
 use quad_dynamics::{Command, QuadModel, QuadParams, QuadState};
@@ -580,7 +580,7 @@ struct Env {
 struct Shared {
     cfg: EnvConfig,
     model: QuadModel,
-    gates: Vec<GateSpec>,
+    gates: Vec<Gate>,
     mapping: ActionMapping,
     noise: Normal<f32>,
 }
@@ -610,11 +610,11 @@ impl Shared {
     /// (the start for the very first gate) to the target gate centre.
     fn segment(&self, passed: usize) -> (Vec3, Vec3) {
         let n = self.n_gates();
-        let target = self.gates[passed % n].pose.position;
+        let target = self.gates[passed % n].position();
         let from = if passed == 0 {
             Vec3::from_array(self.cfg.track.start.position_m)
         } else {
-            self.gates[(passed - 1) % n].pose.position
+            self.gates[(passed - 1) % n].position()
         };
         (from, target)
     }
@@ -661,8 +661,9 @@ impl Shared {
             // Just through gate k−1, flying on, target gate k (k ≥ 1).
             passed = e.rng.random_range(1..n);
             let g = &self.gates[passed - 1];
-            let axis = g.pose.rotation * Vec3::X;
-            let p = g.pose.position + axis * e.rng.random_range(0.3..1.5f32);
+            let pose = g.pose();
+            let axis = pose.rotation * Vec3::X;
+            let p = pose.position + axis * e.rng.random_range(0.3..1.5f32);
             speed = e.rng.random_range(0.0..4.0f32);
             (p, axis.y.atan2(axis.x))
         } else if u < cfg.init.after_gate_prob + cfg.init.along_track_prob {
@@ -770,7 +771,7 @@ impl Shared {
             let target = &self.gates[e.passed % n];
             let proj = cfg
                 .camera
-                .project(&Self::body_pose(&e.quad), target.pose.position);
+                .project(&Self::body_pose(&e.quad), target.position());
             if proj.in_frame {
                 e.in_view_steps += 1;
             }
@@ -881,7 +882,7 @@ impl RaceVecEnv {
         }
         let model = QuadModel::new(cfg.airframe.clone())?;
         let mapping = ActionMapping::new(&model);
-        let gates = cfg.track.gate_specs();
+        let gates = cfg.track.gates.clone();
         let noise = Normal::new(0.0, cfg.disturbances.state_noise_std.max(0.0)).map_err(|e| {
             RaceError::InvalidConfig {
                 field: "disturbances.state_noise_std".into(),

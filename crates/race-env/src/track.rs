@@ -5,8 +5,8 @@
 //! roll (Z-Y-X). Tracks load from TOML (`tracks/*.toml` of this crate ships the
 //! built-ins) and are checked by [`Track::validate`].
 
-use gate_render::{GateSpec, Pose, RoomSpec, Scene};
-use glam::{EulerRot, Quat, Vec3};
+use gate_render::Scene;
+use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{RaceError, Result};
@@ -14,88 +14,9 @@ use crate::error::{RaceError, Result};
 /// Radius of the sphere that stands for the drone in collision checks (m).
 pub const DRONE_RADIUS_M: f32 = 0.15;
 
-/// One gate of a track.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Gate {
-    /// Centre of the opening (m).
-    pub position_m: [f32; 3],
-    /// Heading of the traversal direction (deg).
-    pub yaw_deg: f32,
-    /// Pitch of the traversal direction (deg) (default: 0, upright).
-    pub pitch_deg: f32,
-    /// Roll about the traversal direction (deg) (default: 0).
-    pub roll_deg: f32,
-    /// Side of the square opening (m) (default: 1.5).
-    pub opening_m: f32,
-    /// Width of the frame (m) (default: 0.25).
-    pub frame_width_m: f32,
-    /// Thickness of the frame along the traversal axis (m) (default: 0.2).
-    pub depth_m: f32,
-}
-
-impl Default for Gate {
-    fn default() -> Self {
-        Self {
-            position_m: [0.0; 3],
-            yaw_deg: 0.0,
-            pitch_deg: 0.0,
-            roll_deg: 0.0,
-            opening_m: 1.5,
-            frame_width_m: 0.25,
-            depth_m: 0.2,
-        }
-    }
-}
-
-impl Gate {
-    /// An upright gate at `position_m` whose traversal direction has heading
-    /// `yaw_deg`.
-    pub fn upright(position_m: [f32; 3], yaw_deg: f32) -> Self {
-        Self {
-            position_m,
-            yaw_deg,
-            ..Default::default()
-        }
-    }
-
-    /// World pose of the gate (x = traversal direction).
-    pub fn pose(&self) -> Pose {
-        Pose::new(
-            Vec3::from_array(self.position_m),
-            Quat::from_euler(
-                EulerRot::ZYX,
-                self.yaw_deg.to_radians(),
-                self.pitch_deg.to_radians(),
-                self.roll_deg.to_radians(),
-            ),
-        )
-    }
-
-    /// The renderer's description of this gate.
-    pub fn spec(&self) -> GateSpec {
-        GateSpec {
-            pose: self.pose(),
-            opening_m: self.opening_m,
-            frame_width_m: self.frame_width_m,
-            depth_m: self.depth_m,
-        }
-    }
-
-    fn finite(&self) -> bool {
-        self.position_m.iter().all(|v| v.is_finite())
-            && [
-                self.yaw_deg,
-                self.pitch_deg,
-                self.roll_deg,
-                self.opening_m,
-                self.frame_width_m,
-                self.depth_m,
-            ]
-            .iter()
-            .all(|v| v.is_finite())
-    }
-}
+/// One gate of a track: the renderer's gate type, used as written in the
+/// track file (one type for files, physics and rendering).
+pub use gate_render::Gate;
 
 /// Where episodes start: hovering at `position_m`, facing `yaw_deg`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -107,41 +28,9 @@ pub struct StartPose {
     pub yaw_deg: f32,
 }
 
-/// The flyable volume: an axis-aligned box; its bottom face is the floor.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct WorldBox {
-    /// Lowest corner (m) (default: [−15, −10, 0]).
-    pub min_m: [f32; 3],
-    /// Highest corner (m) (default: [15, 10, 8]).
-    pub max_m: [f32; 3],
-}
-
-impl Default for WorldBox {
-    fn default() -> Self {
-        Self {
-            min_m: [-15.0, -10.0, 0.0],
-            max_m: [15.0, 10.0, 8.0],
-        }
-    }
-}
-
-impl WorldBox {
-    /// Whether `p` is inside, at least `margin` from every face.
-    pub fn contains(&self, p: Vec3, margin: f32) -> bool {
-        let (lo, hi) = (Vec3::from_array(self.min_m), Vec3::from_array(self.max_m));
-        p.cmpge(lo + margin).all() && p.cmple(hi - margin).all()
-    }
-
-    /// The renderer's warehouse matching this box.
-    pub fn room(&self) -> RoomSpec {
-        let (lo, hi) = (Vec3::from_array(self.min_m), Vec3::from_array(self.max_m));
-        RoomSpec {
-            size_m: (hi - lo).to_array(),
-            floor_center_m: [0.5 * (lo.x + hi.x), 0.5 * (lo.y + hi.y)],
-        }
-    }
-}
+/// The flyable volume: the renderer's room, an axis-aligned box whose
+/// bottom face is the floor (one type for both).
+pub use gate_render::WorldBox;
 
 /// A racing track.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -291,7 +180,7 @@ impl Track {
             );
         }
         for (i, g) in self.gates.iter().enumerate() {
-            if !g.finite() {
+            if !g.is_finite() {
                 return bad(format!("gates[{i}]"), "has a non-finite number".into());
             }
             if g.opening_m <= 0.0 || g.frame_width_m <= 0.0 || g.depth_m <= 0.0 {
@@ -300,8 +189,7 @@ impl Track {
                     "opening_m, frame_width_m and depth_m must be positive".into(),
                 );
             }
-            let spec = g.spec();
-            for b in spec.frame_boxes() {
+            for b in g.frame_boxes() {
                 let h = b.half_extents;
                 for sx in [-1.0, 1.0] {
                     for sy in [-1.0, 1.0] {
@@ -332,7 +220,7 @@ impl Track {
             );
         }
         for (i, g) in self.gates.iter().enumerate() {
-            if crate::collision::touches_frame(&g.spec(), p, DRONE_RADIUS_M) {
+            if crate::collision::touches_frame(g, p, DRONE_RADIUS_M) {
                 return bad(
                     "start".into(),
                     format!("{p:?} touches the frame of gate {i}"),
@@ -421,16 +309,11 @@ impl Track {
         10f64.max(self.path_length_m() / 7.0)
     }
 
-    /// The gate specs in world coordinates.
-    pub fn gate_specs(&self) -> Vec<GateSpec> {
-        self.gates.iter().map(Gate::spec).collect()
-    }
-
     /// The renderer's scene: these gates in a warehouse matching the world box.
     pub fn scene(&self) -> Scene {
         Scene {
-            gates: self.gate_specs(),
-            room: self.world_box.room(),
+            gates: self.gates.clone(),
+            room: self.world_box,
             distractors: Vec::new(),
         }
     }

@@ -211,7 +211,7 @@ pub struct TimeOptimalPlan {
 /// caller).
 fn problem_of(track: &Track, cfg: &PlannerConfig) -> Result<(ShootingProblem, Vec<DVec3>)> {
     let r = DRONE_RADIUS_M as f64 + cfg.margin_m;
-    let specs = track.gate_specs();
+    let specs = track.gates.as_slice();
     let mut gates = Vec::new();
     let mut points = vec![DVec3::from_array(track.start.position_m.map(f64::from))];
     for lap in 0..track.laps as usize {
@@ -229,9 +229,10 @@ fn problem_of(track: &Track, cfg: &PlannerConfig) -> Result<(ShootingProblem, Ve
                     ),
                 });
             }
-            let rot = g.pose.rotation.as_dquat();
-            let c = g.pose.position.as_dvec3();
-            if lap == 0 && !track.world_box.contains(g.pose.position, r as f32) {
+            let pose = g.pose();
+            let rot = pose.rotation.as_dquat();
+            let c = pose.position.as_dvec3();
+            if lap == 0 && !track.world_box.contains(g.position(), r as f32) {
                 return Err(PlannerError::UnreachableGate {
                     track: track.name.clone(),
                     gate: i,
@@ -462,7 +463,7 @@ fn keep_outs_for(
     cfg: &PlannerConfig,
     round: usize,
 ) -> Vec<KeepOut> {
-    let specs = track.gate_specs();
+    let specs = track.gates.as_slice();
     let r = DRONE_RADIUS_M as f64;
     let _ = round;
     let offset = r + cfg.margin_m;
@@ -494,13 +495,14 @@ fn keep_outs_for(
     for (i, s) in samples.iter().enumerate() {
         let k = interval_of.get(i).copied().unwrap_or(last);
         let p = DVec3::from_array(s.pos_m);
-        for g in &specs {
+        for g in specs {
             let (d, q) = frame_distance_m(g, p.as_vec3());
             if (d as f64) >= r + 0.5 * cfg.margin_m {
                 continue;
             }
-            let rot = g.pose.rotation.as_dquat();
-            let c = g.pose.position.as_dvec3();
+            let pose = g.pose();
+            let rot = pose.rotation.as_dquat();
+            let c = pose.position.as_dvec3();
             let local = rot.inverse() * (p - c);
             let half_open = 0.5 * g.opening_m as f64;
             let in_slab = local.x.abs() <= 0.5 * g.depth_m as f64 + r + cfg.margin_m;
@@ -549,7 +551,7 @@ fn validate(
     traj: &Trajectory,
     planned: &[Sample],
 ) -> Result<Validation> {
-    let specs = track.gate_specs();
+    let specs = track.gates.as_slice();
     let seg_of = problem.segment_of();
     let mut state = QuadState::from_vector(&StateVector::from_column_slice(&traj.x[0]));
     let mut tally = ReplayTally::default();
@@ -571,11 +573,11 @@ fn validate(
             if let Some(s) = planned.get(idx) {
                 max_err = max_err.max((p1 - DVec3::from_array(s.pos_m)).length());
             }
-            for g in &specs {
+            for g in specs {
                 closest =
                     closest.min(frame_distance_m(g, p1.as_vec3()).0 as f64 - DRONE_RADIUS_M as f64);
             }
-            let jd = judge_segment(track, &specs, tally.passed, p0, p1.as_vec3(), 4.0, 0.0);
+            let jd = judge_segment(track, specs, tally.passed, p0, p1.as_vec3(), 4.0, 0.0);
             if tally.record(&jd, t) {
                 break 'outer;
             }
@@ -592,7 +594,7 @@ fn validate(
             quad.step(&mut state, &cmd, h)?;
             t += h;
             let p1 = state.pos_world.as_vec3();
-            let jd = judge_segment(track, &specs, tally.passed, p0, p1, 4.0, 0.0);
+            let jd = judge_segment(track, specs, tally.passed, p0, p1, 4.0, 0.0);
             if tally.record(&jd, t) {
                 break;
             }

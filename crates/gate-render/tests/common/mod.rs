@@ -1,7 +1,7 @@
 //! Shared helpers of the rendering tests (not a test itself).
 #![allow(dead_code, clippy::unwrap_used)]
 
-use gate_render::{GateSpec, Pose, Renderer, RendererConfig};
+use gate_render::{Gate, Pose, Renderer, RendererConfig};
 use glam::{Quat, Vec3};
 
 /// A renderer with the default 64×64 camera.
@@ -24,12 +24,9 @@ pub fn eye(renderer: &Renderer, body: &Pose) -> Vec3 {
     renderer.camera().camera_pose(body).position
 }
 
-/// A gate facing the traversal direction `yaw` at `pos`.
-pub fn gate(pos: Vec3, yaw: f32) -> GateSpec {
-    GateSpec {
-        pose: Pose::from_yaw(pos, yaw),
-        ..Default::default()
-    }
+/// A gate facing the traversal direction `yaw` (rad) at `pos`.
+pub fn gate(pos: Vec3, yaw: f32) -> Gate {
+    Gate::upright(pos.to_array(), yaw.to_degrees())
 }
 
 /// Whether an RGB pixel is "gate blue".
