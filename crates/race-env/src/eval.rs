@@ -212,6 +212,10 @@ enum ImageRenderer {}
 
 #[cfg(not(feature = "render"))]
 impl ImageRenderer {
+    fn camera(&self) -> &gate_render::CameraConfig {
+        match *self {}
+    }
+
     fn set_scene(&mut self, _: &gate_render::Scene) -> Result<()> {
         match *self {}
     }
@@ -248,7 +252,8 @@ pub fn evaluate(policy: &mut dyn Policy, cfg: &EvalConfig) -> Result<EvalReport>
     }
 }
 
-/// [`evaluate`] with a caller-provided renderer (reused across calls).
+/// [`evaluate`] with a caller-provided renderer (reused across calls). A
+/// renderer whose camera differs from `cfg.env.camera` is an error.
 #[cfg(feature = "render")]
 pub fn evaluate_with_renderer(
     policy: &mut dyn Policy,
@@ -284,6 +289,16 @@ fn run_protocol(
                 "needs images, but race-env was built without its `render` feature".into()
             },
         })?;
+        if r.camera() != &cfg.env.camera {
+            return Err(RaceError::InvalidConfig {
+                field: "renderer.camera".into(),
+                reason: format!(
+                    "the renderer's camera {:?} differs from the env's {:?}: the policy would see images of another camera than the one its observations assume",
+                    r.camera(),
+                    cfg.env.camera
+                ),
+            });
+        }
         r.set_scene(&cfg.env.track.scene().with_distractors(&cfg.distractors))?;
     }
     for i in 0..n {
