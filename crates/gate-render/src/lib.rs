@@ -1,5 +1,9 @@
 #![doc = include_str!("../README.md")]
 
+/// The math types of this crate's API (`Vec3`, `Quat`, …), re-exported so a
+/// project need not depend on the same `glam` version to use them.
+pub use glam;
+
 pub mod camera;
 pub mod error;
 pub mod image;

@@ -18,23 +18,44 @@ pub const GATE_BLUE: [f32; 3] = [0.10, 0.25, 0.85];
 /// ([`Gate::pose`]): x is the direction of traversal (the gate's normal), y
 /// and z span the opening, origin at the centre. This one type serves the
 /// renderer, the environment's physics and the track files.
+///
+/// In a file `position_m` is required (a gate without one is an error
+/// naming it); every other field has its default.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct Gate {
-    /// Centre of the opening (m).
+    /// Centre of the opening (m) (required).
     pub position_m: [f32; 3],
-    /// Heading of the traversal direction (deg).
+    /// Heading of the traversal direction (deg) (default: 0, along +x).
+    #[serde(default)]
     pub yaw_deg: f32,
     /// Pitch of the traversal direction (deg) (default: 0, upright).
+    #[serde(default)]
     pub pitch_deg: f32,
     /// Roll about the traversal direction (deg) (default: 0).
+    #[serde(default)]
     pub roll_deg: f32,
     /// Side of the square opening (m) (default: 1.5).
+    #[serde(default = "default_opening_m")]
     pub opening_m: f32,
     /// Width of the frame around the opening (m) (default: 0.25).
+    #[serde(default = "default_frame_width_m")]
     pub frame_width_m: f32,
     /// Thickness of the frame along the traversal axis (m) (default: 0.2).
+    #[serde(default = "default_depth_m")]
     pub depth_m: f32,
+}
+
+fn default_opening_m() -> f32 {
+    1.5
+}
+
+fn default_frame_width_m() -> f32 {
+    0.25
+}
+
+fn default_depth_m() -> f32 {
+    0.2
 }
 
 impl Default for Gate {
@@ -44,9 +65,9 @@ impl Default for Gate {
             yaw_deg: 0.0,
             pitch_deg: 0.0,
             roll_deg: 0.0,
-            opening_m: 1.5,
-            frame_width_m: 0.25,
-            depth_m: 0.2,
+            opening_m: default_opening_m(),
+            frame_width_m: default_frame_width_m(),
+            depth_m: default_depth_m(),
         }
     }
 }
@@ -214,12 +235,14 @@ impl Gate {
 /// The room: an axis-aligned box whose bottom face is the floor. It is the
 /// rendered warehouse and, in `race-env`, the flyable volume (a track's
 /// `[world_box]`).
+///
+/// In a file both corners are required.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct WorldBox {
-    /// Lowest corner (m) (default: [−15, −10, 0]).
+    /// Lowest corner (m) (`Default`: [−15, −10, 0]).
     pub min_m: [f32; 3],
-    /// Highest corner (m) (default: [15, 10, 8]).
+    /// Highest corner (m) (`Default`: [15, 10, 8]).
     pub max_m: [f32; 3],
 }
 

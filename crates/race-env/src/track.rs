@@ -20,11 +20,12 @@ pub use gate_render::Gate;
 
 /// Where episodes start: hovering at `position_m`, facing `yaw_deg`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(deny_unknown_fields)]
 pub struct StartPose {
-    /// Start position (m).
+    /// Start position (m) (required).
     pub position_m: [f32; 3],
-    /// Start heading (deg).
+    /// Start heading (deg) (default: 0, along +x).
+    #[serde(default)]
     pub yaw_deg: f32,
 }
 
@@ -42,8 +43,8 @@ pub struct Track {
     pub gates: Vec<Gate>,
     /// Start pose.
     pub start: StartPose,
-    /// The flyable volume.
-    #[serde(default)]
+    /// The flyable volume (required: `[world_box]` with `min_m` and
+    /// `max_m`).
     pub world_box: WorldBox,
     /// Laps to fly; `> 1` loops the track (default: 1).
     #[serde(default = "one")]

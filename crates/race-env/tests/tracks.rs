@@ -56,9 +56,7 @@ fn bad_tracks_are_rejected_with_the_field_named() {
     t.laps = 0;
     assert_eq!(field_of(t.validate().unwrap_err()), "laps");
 
-    let e =
-        Track::from_toml_str("name = \"x\"\ngates = []\n[start]\nposition_m = [0.0, 0.0, 1.0]\n")
-            .unwrap_err();
+    let e = Track::from_toml_str(&format!("name = \"x\"\ngates = []\n{START}{WORLD}")).unwrap_err();
     assert!(matches!(e, RaceError::InvalidTrack { .. }), "{e}");
     let e = Track::from_toml_str("this is not toml").unwrap_err();
     assert!(matches!(e, RaceError::Toml { .. }));
@@ -73,4 +71,44 @@ fn bad_tracks_are_rejected_with_the_field_named() {
     // A missing `.toml` path is still an I/O error naming the file.
     let e = Track::load("/nonexistent/track.toml").unwrap_err();
     assert!(e.to_string().contains("/nonexistent/track.toml"), "{e}");
+}
+
+const START: &str = "[start]\nposition_m = [0.0, 0.0, 1.0]\n";
+const WORLD: &str = "[world_box]\nmin_m = [-10.0, -10.0, 0.0]\nmax_m = [10.0, 10.0, 5.0]\n";
+const GATES: &str =
+    "[[gates]]\nposition_m = [3.0, 0.0, 1.5]\n[[gates]]\nposition_m = [6.0, 0.0, 1.5]\n";
+
+/// A missing required field is a parse error naming it, never a silent
+/// zero or default.
+#[test]
+fn a_missing_gate_position_start_position_or_world_box_is_an_error_naming_it() {
+    let ok = format!("name = \"x\"\n{GATES}{START}{WORLD}");
+    let t = Track::from_toml_str(&ok).unwrap();
+    assert_eq!(
+        t.gates[1].opening_m, 1.5,
+        "other gate fields keep their defaults"
+    );
+    for (text, field) in [
+        (
+            format!(
+                "name = \"x\"\n[[gates]]\nyaw_deg = 0.0\n[[gates]]\nposition_m = [6.0, 0.0, 1.5]\n{START}{WORLD}"
+            ),
+            "position_m",
+        ),
+        (
+            format!("name = \"x\"\n{GATES}[start]\nyaw_deg = 0.0\n{WORLD}"),
+            "position_m",
+        ),
+        (format!("name = \"x\"\n{GATES}{START}"), "world_box"),
+        (
+            format!("name = \"x\"\n{GATES}{START}[world_box]\nmax_m = [10.0, 10.0, 5.0]\n"),
+            "min_m",
+        ),
+    ] {
+        let e = Track::from_toml_str(&text).unwrap_err();
+        assert!(
+            matches!(&e, RaceError::Toml { message, .. } if message.contains(field)),
+            "{field}: {e}"
+        );
+    }
 }
