@@ -38,9 +38,13 @@
 //! Table II places its distractors once (seed `--seed`, 0). With
 //! `--placements N` (N > 1) each distractor cell is also flown at the
 //! placements `seed..seed + N` and a further table gives the success rate
-//! pooled over them, with the worst and best placement: with 60 blue
-//! boxes the rate depends strongly on where they land. Each placement
-//! costs another four evaluations per track.
+//! pooled over them, with its 95 % Wilson interval and the worst and best
+//! placement: with 60 blue boxes the rate depends strongly on where they
+//! land. Each placement costs another four evaluations per track.
+//! `results/tables.json` holds, per track, every cell of Tables I–III
+//! under `cells` (`table1/teacher`, `table2/60 blue boxes`, `table3/0.20`,
+//! …) with `success_rate`, `ci95_low`, `ci95_high`, `placements`,
+//! `episodes`, the worst placement and the lap time over successful laps.
 
 #[global_allocator]
 static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
@@ -82,8 +86,64 @@ struct TrackResults {
     /// Per distractor cell, the success rate at each placement
     /// (`--placements`; empty with one).
     placements: BTreeMap<String, Vec<(u64, f64)>>,
+    /// Every cell of Tables I–III (`table1/teacher`, `table1/student`,
+    /// `table2/<disturbance>`, `table3/<noise std>`): success rate pooled
+    /// over its placements with the 95 % Wilson interval.
+    cells: BTreeMap<String, Cell>,
     /// The minimum-time lap of the track (`race_planner`), Table I's first row.
     time_optimal: Option<TimeOptimalRef>,
+}
+
+/// One table cell pooled over its placements (distractor seeds).
+#[derive(Serialize)]
+struct Cell {
+    success_rate: f64,
+    ci95_low: f64,
+    ci95_high: f64,
+    placements: usize,
+    episodes: usize,
+    /// The lowest success rate of one placement.
+    worst_placement: f64,
+    /// Over the successful laps of all placements (s).
+    lap_time_mean_s: Option<f64>,
+    lap_time_std_s: Option<f64>,
+}
+
+impl Cell {
+    fn pooled(reports: &[&EvalReport]) -> Self {
+        let episodes: usize = reports.iter().map(|r| r.episodes).sum();
+        let successes: usize = reports.iter().map(|r| r.successes).sum();
+        let (ci95_low, ci95_high) = race_env::wilson_interval(successes, episodes, 1.96);
+        let laps: Vec<f64> = reports
+            .iter()
+            .flat_map(|r| r.lap_times_s.iter().copied())
+            .collect();
+        let mean = (!laps.is_empty()).then(|| laps.iter().sum::<f64>() / laps.len() as f64);
+        let std = mean.map(|m| {
+            (laps.iter().map(|t| (t - m) * (t - m)).sum::<f64>() / laps.len() as f64).sqrt()
+        });
+        Self {
+            success_rate: successes as f64 / episodes.max(1) as f64,
+            ci95_low,
+            ci95_high,
+            placements: reports.len(),
+            episodes,
+            worst_placement: reports
+                .iter()
+                .map(|r| r.success_rate)
+                .fold(f64::INFINITY, f64::min),
+            lap_time_mean_s: mean,
+            lap_time_std_s: std,
+        }
+    }
+
+    /// `0.75 [0.65, 0.83]`.
+    fn markdown(&self) -> String {
+        format!(
+            "{:.2} [{:.2}, {:.2}]",
+            self.success_rate, self.ci95_low, self.ci95_high
+        )
+    }
 }
 
 /// The time-optimal reference of one track.
@@ -356,7 +416,10 @@ fn main() -> Result<()> {
         };
         res.teacher_path = teacher.as_ref().map(|_| tpath.clone());
         if let Some(t) = teacher.as_mut() {
-            res.teacher = Some(evaluate_with_renderer(t, &base, None)?);
+            let r = evaluate_with_renderer(t, &base, None)?;
+            res.cells
+                .insert("table1/teacher".into(), Cell::pooled(&[&r]));
+            res.teacher = Some(r);
             for &d in &drift {
                 let mut c = base.clone();
                 c.env.disturbances.position_drift_m_s = d;
@@ -367,31 +430,39 @@ fn main() -> Result<()> {
         }
         if let Some(s) = student.as_mut() {
             let p: &mut dyn Policy = s;
-            res.student = Some(evaluate_with_renderer(p, &base, Some(&mut renderer))?);
+            let r = evaluate_with_renderer(p, &base, Some(&mut renderer))?;
+            res.cells
+                .insert("table1/student".into(), Cell::pooled(&[&r]));
+            res.student = Some(r);
             for (label, render, distractors) in &disturbances {
                 let mut c = base.clone();
                 c.render = *render;
                 c.distractors = *distractors;
                 let r = evaluate_with_renderer(p, &c, Some(&mut renderer))?;
                 let has_distractors = distractors.blue_boxes + distractors.random_objects > 0;
+                let mut more = Vec::new();
                 if has_distractors && placements > 1 {
                     let mut rates = vec![(seed, r.success_rate)];
                     for k in seed + 1..seed + placements {
                         c.distractors.seed = k;
                         let rk = evaluate_with_renderer(p, &c, Some(&mut renderer))?;
                         rates.push((k, rk.success_rate));
+                        more.push(rk);
                     }
                     res.placements.insert(label.to_string(), rates);
                 }
+                let all: Vec<&EvalReport> = std::iter::once(&r).chain(more.iter()).collect();
+                res.cells
+                    .insert(format!("table2/{label}"), Cell::pooled(&all));
                 res.disturbances.insert(label.to_string(), r);
             }
             for &sd in &noise {
                 let mut c = base.clone();
                 c.env.disturbances.state_noise_std = sd;
-                res.state_noise.insert(
-                    format!("{sd:.2}"),
-                    evaluate_with_renderer(p, &c, Some(&mut renderer))?,
-                );
+                let r = evaluate_with_renderer(p, &c, Some(&mut renderer))?;
+                res.cells
+                    .insert(format!("table3/{sd:.2}"), Cell::pooled(&[&r]));
+                res.state_noise.insert(format!("{sd:.2}"), r);
             }
             for &d in &drift {
                 let mut c = base.clone();
@@ -524,7 +595,7 @@ fn main() -> Result<()> {
     if placements > 1 {
         writeln!(
             md,
-            "\nTable II's distractor cells over {placements} placements (seeds {seed}–{}): success rate pooled over them (worst / best placement)\n",
+            "\nTable II's distractor cells over {placements} placements (seeds {seed}–{}): success rate pooled over them [95 % Wilson interval] (worst / best placement)\n",
             seed + placements - 1
         )?;
         let labels: Vec<&str> = disturbances
@@ -536,12 +607,11 @@ fn main() -> Result<()> {
         for (name, r) in &all {
             write!(md, "| {name} |")?;
             for l in &labels {
-                match r.placements.get(*l) {
-                    Some(v) if !v.is_empty() => {
-                        let mean = v.iter().map(|x| x.1).sum::<f64>() / v.len() as f64;
+                match (r.placements.get(*l), r.cells.get(&format!("table2/{l}"))) {
+                    (Some(v), Some(c)) if !v.is_empty() => {
                         let lo = v.iter().map(|x| x.1).fold(f64::INFINITY, f64::min);
                         let hi = v.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
-                        write!(md, " {mean:.2} ({lo:.1} / {hi:.1}) |")?;
+                        write!(md, " {} ({lo:.1} / {hi:.1}) |", c.markdown())?;
                     }
                     _ => write!(md, " no student |")?,
                 }

@@ -137,7 +137,28 @@ pub struct EvalReport {
     pub trajectories: Vec<Vec<[f32; 3]>>,
 }
 
+/// The Wilson score interval of a binomial proportion: `successes` out of
+/// `trials`, at `z` standard deviations (1.96 for 95 %). Unlike the normal
+/// approximation it stays inside [0, 1] and is not empty at 0 or 10 out of
+/// 10. `(0, 1)` for zero trials.
+pub fn wilson_interval(successes: usize, trials: usize, z: f64) -> (f64, f64) {
+    if trials == 0 {
+        return (0.0, 1.0);
+    }
+    let n = trials as f64;
+    let p = successes as f64 / n;
+    let z2 = z * z;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let half = z / (1.0 + z2 / n) * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
+    ((centre - half).max(0.0), (centre + half).min(1.0))
+}
+
 impl EvalReport {
+    /// The 95 % Wilson interval of the success rate.
+    pub fn ci95(&self) -> (f64, f64) {
+        wilson_interval(self.successes, self.episodes, 1.96)
+    }
+
     /// Whether this report beats `other` (none: always): more successful
     /// episodes first, then a lower mean lap time; when neither finishes a
     /// lap, more gates passed on average. Used to keep the best checkpoint
@@ -419,4 +440,29 @@ fn run_protocol(
         mean_min_gate_clearance_m,
         trajectories,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Reference values from the closed form
+    /// `(2np + z² ± z√(z² + 4np(1 − p))) / (2(n + z²))`: 10/10 → [0.7225, 1],
+    /// 0/10 → [0, 0.2775], 75/80 → [0.8619, 0.9730], 5/10 → [0.2366, 0.7634].
+    #[test]
+    fn wilson_intervals_match_reference_values() {
+        for (k, n, lo, hi) in [
+            (10, 10, 0.7225, 1.0),
+            (0, 10, 0.0, 0.2775),
+            (75, 80, 0.8619, 0.9730),
+            (5, 10, 0.2366, 0.7634),
+        ] {
+            let (l, h) = wilson_interval(k, n, 1.96);
+            assert!(
+                (l - lo).abs() < 5e-4 && (h - hi).abs() < 5e-4,
+                "{k}/{n}: [{l}, {h}]"
+            );
+        }
+        assert_eq!(wilson_interval(0, 0, 1.96), (0.0, 1.0));
+    }
 }
