@@ -617,11 +617,27 @@ impl QuadModel {
             // h/τ exceeds ≈ 2.8 and is inaccurate well before). The rigid
             // body sees the motor speeds of the closed form.
             let omega0 = [x[13], x[14], x[15], x[16]];
+            // RK4 asks at 0, h/2, h/2 and h: compute those two exponentials
+            // once (the same values the general expression gives).
+            let (e_half, e_full) = if self.inv_tau_m > 0.0 {
+                (
+                    (-(0.5 * h) * self.inv_tau_m).exp(),
+                    (-h * self.inv_tau_m).exp(),
+                )
+            } else {
+                (0.0, 0.0)
+            };
             let motors_at = |t: f64, y: &mut StateVector| {
-                let decay = if self.inv_tau_m > 0.0 {
-                    (-t * self.inv_tau_m).exp()
-                } else {
+                let decay = if self.inv_tau_m <= 0.0 {
                     0.0
+                } else if t == 0.0 {
+                    1.0
+                } else if t == 0.5 * h {
+                    e_half
+                } else if t == h {
+                    e_full
+                } else {
+                    (-t * self.inv_tau_m).exp()
                 };
                 for i in 0..4 {
                     y[13 + i] = omega_cmd[i] + (omega0[i] - omega_cmd[i]) * decay;
