@@ -261,16 +261,9 @@ impl MlpActorCritic {
 
     /// Forward pass on normalised inputs `[B, obs_dim]`.
     pub fn forward(&self, x: &Tensor) -> Result<ActorCriticOutput> {
-        let act = self.cfg.activation;
-        let mut h = x.clone();
-        for l in &self.actor {
-            h = act.apply(&l.forward(&h)?)?;
-        }
+        let h = ppo::trunk_forward(&self.actor, self.cfg.activation, x)?;
         let mean = self.mean_head.forward(&h)?;
-        let mut v = x.clone();
-        for l in &self.critic {
-            v = act.apply(&l.forward(&v)?)?;
-        }
+        let v = ppo::trunk_forward(&self.critic, self.cfg.activation, x)?;
         let value = self.value_head.forward(&v)?.squeeze(1)?;
         Ok(ActorCriticOutput {
             mean,

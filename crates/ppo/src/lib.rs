@@ -12,6 +12,6 @@ pub use learn_core::{self, BoxSpace, Episode, EpisodeStats, LrSchedule, StepBuff
 pub use loss::{clipped_surrogate_loss, normalize_advantages, value_loss};
 pub use policy::{
     Activation, ActorCritic, MlpPolicy, MlpPolicyConfig, act_deterministic, gaussian_entropy,
-    gaussian_log_prob, seeded_linear, seeded_trunk, sorted_vars,
+    gaussian_log_prob, seeded_linear, seeded_trunk, sorted_vars, trunk_forward,
 };
 pub use trainer::{Control, IterationLog, Ppo, PpoConfig, clip_grad_norm};

@@ -176,6 +176,15 @@ pub fn seeded_trunk(
     Ok(layers)
 }
 
+/// `x` through `layers`, each followed by `act` (a trunk's forward pass).
+pub fn trunk_forward(layers: &[Linear], act: Activation, x: &Tensor) -> Result<Tensor> {
+    let mut h = x.clone();
+    for l in layers {
+        h = act.apply(&l.forward(&h)?)?;
+    }
+    Ok(h)
+}
+
 /// All variables of `varmap` sorted by name.
 pub fn sorted_vars(varmap: &VarMap) -> Vec<Var> {
     match varmap.data().lock() {
@@ -326,15 +335,8 @@ impl ActorCritic for MlpPolicy {
     }
 
     fn forward(&self, x: &Tensor) -> Result<(Tensor, Tensor)> {
-        let act = self.cfg.activation;
-        let mut h = x.clone();
-        for l in &self.actor {
-            h = act.apply(&l.forward(&h)?)?;
-        }
-        let mut v = x.clone();
-        for l in &self.critic {
-            v = act.apply(&l.forward(&v)?)?;
-        }
+        let h = trunk_forward(&self.actor, self.cfg.activation, x)?;
+        let v = trunk_forward(&self.critic, self.cfg.activation, x)?;
         Ok((
             self.mean_head.forward(&h)?,
             self.value_head.forward(&v)?.squeeze(1)?,

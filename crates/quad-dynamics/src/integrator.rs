@@ -23,16 +23,7 @@ impl Integrator {
         x: &StateVector,
         h: f64,
     ) -> StateVector {
-        match self {
-            Integrator::Euler => x + f(x) * h,
-            Integrator::Rk4 => {
-                let k1 = f(x);
-                let k2 = f(&(x + k1 * (0.5 * h)));
-                let k3 = f(&(x + k2 * (0.5 * h)));
-                let k4 = f(&(x + k3 * h));
-                x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0)
-            }
-        }
+        self.step_timed(|_, y| f(y), x, h)
     }
 
     /// One step of size `h` from `x` for a time-dependent derivative
