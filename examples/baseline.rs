@@ -10,8 +10,8 @@
 
 use anyhow::Result;
 use race_env::{BaselinePolicy, EvalConfig, Track, evaluate};
-use vision_racing::cli::Flags;
-use vision_racing::plot::report_outputs;
+use race_pipeline::cli::Flags;
+use race_pipeline::plot::report_outputs;
 
 fn main() -> Result<()> {
     let flags = Flags::parse(&["track", "episodes", "seed"])?;

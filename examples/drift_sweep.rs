@@ -13,15 +13,15 @@
 //! seconds after the build.
 
 #[global_allocator]
-static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use anyhow::{Context, Result};
 use policy_tcn::MlpActorCritic;
 use race_env::{EvalConfig, EvalReport, Track, evaluate};
 use serde::Serialize;
-use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision, write_json};
-use vision_racing::plot::{Panel, Series, line_panels};
+use race_pipeline::cli::Flags;
+use race_pipeline::manifest::{command_line, git_revision, write_json};
+use race_pipeline::plot::{Panel, Series, line_panels};
 
 #[derive(Serialize)]
 struct Row {
@@ -57,7 +57,7 @@ fn main() -> Result<()> {
     if let Some(bad) = levels.iter().find(|l| !(l.is_finite() && **l >= 0.0)) {
         anyhow::bail!("--levels: drift rates must be finite and >= 0, got {bad}");
     }
-    let weights = vision_racing::models::shipped_teacher_path(&track);
+    let weights = race_pipeline::models::shipped_teacher_path(&track);
     let mut teacher = MlpActorCritic::load(&weights)
         .with_context(|| format!("no shipped teacher for `{}` ({weights})", track.name))?;
     println!("| drift (m/s) | success | lap time (s) |\n|---|---|---|");

@@ -26,7 +26,7 @@
 //! viewpoints and their perturbations unchanged.
 
 #[global_allocator]
-static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use anyhow::Result;
 use anyhow::bail;
@@ -40,9 +40,9 @@ use race_env::Track;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
-use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision};
-use vision_racing::rollout::PoseSampler;
+use race_pipeline::cli::Flags;
+use race_pipeline::manifest::{command_line, git_revision};
+use race_pipeline::rollout::PoseSampler;
 
 const SHARD: usize = 2048;
 const ENVS: usize = 32;

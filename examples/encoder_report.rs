@@ -34,7 +34,7 @@
 //! brightness, cutout-color for blue boxes and random objects.
 
 #[global_allocator]
-static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use std::collections::BTreeMap;
 
@@ -47,10 +47,10 @@ use gate_render::{DistractorConfig, ImageBatch, Pose, RenderSettings, Renderer, 
 use indicatif::ProgressBar;
 use race_env::Track;
 use serde::Serialize;
-use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision, write_json};
-use vision_racing::plot::{Panel, Series, bar_groups, scatter_grid};
-use vision_racing::rollout::{PoseSampler, lap_poses};
+use race_pipeline::cli::Flags;
+use race_pipeline::manifest::{command_line, git_revision, write_json};
+use race_pipeline::plot::{Panel, Series, bar_groups, scatter_grid};
+use race_pipeline::rollout::{PoseSampler, lap_poses};
 
 /// A test condition: name, brightness, hue shift, blue boxes, random objects.
 struct Condition {

@@ -17,8 +17,8 @@ use std::fmt::Write as _;
 use anyhow::Result;
 use glam::{DVec3, EulerRot};
 use quad_dynamics::{Command, PositionController, QuadModel, QuadParams, Reference};
-use vision_racing::cli::Flags;
-use vision_racing::plot::{Panel, Series, line_panels};
+use race_pipeline::cli::Flags;
+use race_pipeline::plot::{Panel, Series, line_panels};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Phase {

@@ -34,20 +34,20 @@
 //! what the student sees in the hardest cell of Table II.
 
 #[global_allocator]
-static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use anyhow::{Context, Result, bail};
 use gate_render::{Renderer, RendererConfig};
 use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Policy, Track, evaluate_with_renderer};
-use vision_racing::cli::Flags;
-use vision_racing::flight::{flight_gif, record_flight};
-use vision_racing::manifest::renderer_label;
-use vision_racing::models::{
+use race_pipeline::cli::Flags;
+use race_pipeline::flight::{flight_gif, record_flight};
+use race_pipeline::manifest::renderer_label;
+use race_pipeline::models::{
     shipped_student, shipped_student_path, shipped_teacher_path, student_from, teacher_of,
     training_exposure,
 };
-use vision_racing::plot::report_outputs;
+use race_pipeline::plot::report_outputs;
 
 fn main() -> Result<()> {
     let flags = Flags::parse(&[

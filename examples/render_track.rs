@@ -17,7 +17,7 @@ use gate_render::{
     DistractorConfig, ImageBatch, Pose, RenderSettings, Renderer, RendererConfig, Scene,
 };
 use glam::{Quat, Vec3};
-use vision_racing::cli::Flags;
+use race_pipeline::cli::Flags;
 
 fn main() -> Result<()> {
     let flags = Flags::parse(&["track", "out"])?;

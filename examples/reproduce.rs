@@ -47,7 +47,7 @@
 //! `episodes`, the worst placement and the lap time over successful laps.
 
 #[global_allocator]
-static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -59,21 +59,21 @@ use quad_dynamics::QuadParams;
 use race_env::{EvalConfig, EvalReport, Policy, Track, evaluate_with_renderer};
 use race_planner::{PlannerConfig, TimeOptimalPlan};
 use serde::Serialize;
-use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision, renderer_label, write_json};
-use vision_racing::models::{
+use race_pipeline::cli::Flags;
+use race_pipeline::manifest::{command_line, git_revision, renderer_label, write_json};
+use race_pipeline::models::{
     shipped_student, shipped_student_path, shipped_teacher_path, student_from, training_exposure,
 };
-use vision_racing::plot::{Panel, Series, line_panels};
+use race_pipeline::plot::{Panel, Series, line_panels};
 
 #[derive(Serialize, Default)]
 struct TrackResults {
-    /// The rendering device (`vision_racing::manifest::renderer_label`).
+    /// The rendering device (`race_pipeline::manifest::renderer_label`).
     renderer: String,
     /// The student checkpoint evaluated, if any.
     student_path: Option<String>,
     /// What it saw in training of the tested disturbances
-    /// (`vision_racing::models::training_exposure`).
+    /// (`race_pipeline::models::training_exposure`).
     student_training: Option<String>,
     /// The teacher checkpoint evaluated (the student's own, from its manifest).
     teacher_path: Option<String>,
@@ -403,7 +403,7 @@ fn main() -> Result<()> {
         // from, as its manifest names it (which must load); a track without
         // a student flies `models/teacher-<track>` when there is one.
         let (tpath, mut teacher) = if student.is_some() {
-            let (tpath, t) = vision_racing::models::teacher_model_of(&student_path)?;
+            let (tpath, t) = race_pipeline::models::teacher_model_of(&student_path)?;
             (tpath, Some(t))
         } else {
             let tpath = shipped_teacher_path(&track);

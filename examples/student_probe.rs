@@ -20,7 +20,7 @@
 //! `results/student_probe-<track>.json`. About 6 minutes on this machine.
 
 #[global_allocator]
-static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use anyhow::{Context, Result};
 use byol_encoder::Encoder;
@@ -36,8 +36,8 @@ use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use rand::seq::SliceRandom;
 use serde::Serialize;
-use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision, write_json};
+use race_pipeline::cli::Flags;
+use race_pipeline::manifest::{command_line, git_revision, write_json};
 
 /// Teacher-flown steps with every input variant's features.
 #[derive(Default)]
@@ -228,7 +228,7 @@ fn main() -> Result<()> {
         .get("encoder")
         .unwrap_or("models/encoder.safetensors")
         .to_string();
-    let teacher_path = vision_racing::models::shipped_teacher_path(&track);
+    let teacher_path = race_pipeline::models::shipped_teacher_path(&track);
     let teacher = MlpActorCritic::load(&teacher_path)
         .with_context(|| format!("no teacher {teacher_path}; train it with train_teacher"))?;
     let encoder = Encoder::load(&enc_path).with_context(|| format!("loading {enc_path}"))?;

@@ -19,7 +19,7 @@ use clap::Parser;
 use quad_dynamics::QuadParams;
 use race_env::Track;
 use race_planner::{Initialisation, PlannerConfig, Sample, plan};
-use vision_racing::plot::{Panel, Series, line_panels, speed_trajectory_png, track_gates};
+use race_pipeline::plot::{Panel, Series, line_panels, speed_trajectory_png, track_gates};
 
 /// Command-line options.
 #[derive(Parser, Debug)]

@@ -15,7 +15,7 @@
 //! error and leaves the last good checkpoint in place.
 
 #[global_allocator]
-static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use std::io::Write;
 use std::time::Instant;
@@ -30,8 +30,8 @@ use rand::SeedableRng;
 use rand::rngs::SmallRng;
 use rand::seq::SliceRandom;
 use serde::Serialize;
-use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision};
+use race_pipeline::cli::Flags;
+use race_pipeline::manifest::{command_line, git_revision};
 
 #[derive(Serialize)]
 struct Manifest {
@@ -64,7 +64,7 @@ fn main() -> Result<()> {
     } else {
         "models/encoder-nobyol.safetensors".into()
     });
-    vision_racing::cli::check_checkpoint_out(&out, flags.has("force"))?;
+    race_pipeline::cli::check_checkpoint_out(&out, flags.has("force"))?;
     let cfg = TrainConfig {
         batch: flags.parse_or("batch", 64)?,
         byol_weight: if byol { 1.0 } else { 0.0 },

@@ -70,7 +70,7 @@
 //! keeps the fastest clean lap instead.
 
 #[global_allocator]
-static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use std::io::Write;
 use std::time::Instant;
@@ -85,8 +85,8 @@ use policy_tcn::{
 };
 use race_env::{EnvConfig, EvalConfig, EvalReport, Track, evaluate_with_renderer};
 use serde::Serialize;
-use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision, renderer_label};
+use race_pipeline::cli::Flags;
+use race_pipeline::manifest::{command_line, git_revision, renderer_label};
 
 #[derive(Serialize)]
 struct Manifest {
@@ -94,7 +94,7 @@ struct Manifest {
     seed: u64,
     git_revision: String,
     /// The rendering device of the rollouts and evaluations
-    /// (`vision_racing::manifest::renderer_label`).
+    /// (`race_pipeline::manifest::renderer_label`).
     renderer: String,
     track: String,
     teacher: String,
@@ -191,7 +191,7 @@ fn main() -> Result<()> {
         .get("encoder")
         .unwrap_or("models/encoder.safetensors")
         .to_string();
-    let default_teacher = vision_racing::models::shipped_teacher_path(&track);
+    let default_teacher = race_pipeline::models::shipped_teacher_path(&track);
     let teacher_path = flags.get("teacher").unwrap_or(&default_teacher).to_string();
     // The shipped students see half their rollout episodes through the
     // encoder's training augmentations; `--augment 0` is the ablation.
@@ -221,7 +221,7 @@ fn main() -> Result<()> {
         .get("out")
         .map(String::from)
         .unwrap_or(format!("models/student-{}{suffix}.safetensors", track.name));
-    vision_racing::cli::check_checkpoint_out(&out, flags.has("force"))?;
+    race_pipeline::cli::check_checkpoint_out(&out, flags.has("force"))?;
     let teacher = MlpActorCritic::load(&teacher_path).with_context(|| {
         format!(
             "no teacher for `{}` ({teacher_path}); train it with train_teacher",

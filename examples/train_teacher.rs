@@ -35,7 +35,7 @@
 use std::time::Instant;
 
 #[global_allocator]
-static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -45,8 +45,8 @@ use race_env::{
     BaselinePolicy, EnvConfig, EvalConfig, EvalReport, ProgressMode, RaceVecEnv, Track, evaluate,
 };
 use serde::Serialize;
-use vision_racing::cli::Flags;
-use vision_racing::manifest::{command_line, git_revision};
+use race_pipeline::cli::Flags;
+use race_pipeline::manifest::{command_line, git_revision};
 
 #[derive(Serialize)]
 struct Manifest {
@@ -99,7 +99,7 @@ fn main() -> Result<()> {
         .get("out")
         .map(String::from)
         .unwrap_or(format!("models/teacher-{}{suffix}.safetensors", track.name));
-    vision_racing::cli::check_checkpoint_out(&out, flags.has("force"))?;
+    race_pipeline::cli::check_checkpoint_out(&out, flags.has("force"))?;
 
     let mut env_cfg = EnvConfig::for_track(track.clone());
     env_cfg.init.along_track_prob = 0.5;

@@ -9,7 +9,7 @@
 //! an otherwise idle machine.
 
 #[global_allocator]
-static GLOBAL: vision_racing::ExampleAllocator = mimalloc::MiMalloc;
+static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use std::time::{Duration, Instant};
 
@@ -18,7 +18,7 @@ use byol_encoder::{Encoder, EncoderConfig};
 use gate_render::{ImageBatch, RenderSettings, Renderer, RendererConfig};
 use policy_tcn::{TcnConfig, TcnStudent, VisionStudent};
 use race_env::{ACTION_DIM, EnvConfig, RaceVecEnv, STUDENT_STATE_DIM, StepBuffers, Track, VecEnv};
-use vision_racing::cli::Flags;
+use race_pipeline::cli::Flags;
 
 fn main() -> Result<()> {
     let flags = Flags::parse(&["envs", "steps"])?;

@@ -4,9 +4,9 @@
 
 use gate_render::{Renderer, RendererConfig};
 use race_env::{BaselinePolicy, EvalConfig, Track};
-use vision_racing::flight::record_flight;
+use race_pipeline::flight::record_flight;
 
-fn fly(cfg: &EvalConfig, renderer: &mut Renderer) -> vision_racing::flight::Flight {
+fn fly(cfg: &EvalConfig, renderer: &mut Renderer) -> race_pipeline::flight::Flight {
     let track = &cfg.env.track;
     let mut policy =
         BaselinePolicy::new(track, &cfg.env.airframe, Default::default()).expect("baseline");

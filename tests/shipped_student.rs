@@ -14,7 +14,7 @@ use race_env::{EvalConfig, Track, evaluate, evaluate_with_renderer};
 fn check(track: Track, episodes: usize, min_successes: usize) {
     let root = env!("CARGO_MANIFEST_DIR");
     std::env::set_current_dir(root).expect("cd to the workspace root");
-    let (mut student, what) = vision_racing::models::shipped_student(&track)
+    let (mut student, what) = race_pipeline::models::shipped_student(&track)
         .expect("shipped student loads")
         .unwrap_or_else(|| panic!("no student shipped for {}", track.name));
     let mut cfg = EvalConfig::for_track(track.clone());
@@ -30,7 +30,7 @@ fn check(track: Track, episodes: usize, min_successes: usize) {
     );
     // The teacher it was distilled from, as its manifest names it.
     let tpath =
-        vision_racing::models::teacher_of(&vision_racing::models::shipped_student_path(&track))
+        race_pipeline::models::teacher_of(&race_pipeline::models::shipped_student_path(&track))
             .expect("the shipped student's manifest names its teacher");
     let mut teacher = MlpActorCritic::load(&tpath).expect("the student's teacher");
     let t = evaluate(&mut teacher, &cfg).expect("teacher");

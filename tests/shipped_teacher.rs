@@ -8,7 +8,7 @@ use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Track, evaluate};
 
 fn check(track: Track) {
-    use vision_racing::models::{shipped_student_path, shipped_teacher_path, teacher_of};
+    use race_pipeline::models::{shipped_student_path, shipped_teacher_path, teacher_of};
     let root = env!("CARGO_MANIFEST_DIR");
     let shipped = shipped_teacher_path(&track);
     let students = teacher_of(&format!("{root}/{}", shipped_student_path(&track)))

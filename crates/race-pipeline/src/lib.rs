@@ -1,4 +1,4 @@
-//! # vision-racing
+//! # race-pipeline
 //!
 //! The umbrella package of the workspace: it holds the user-facing programs
 //! in `examples/` and the end-to-end tests in `tests/`, and this small

@@ -1,4 +1,4 @@
-//! Embeds the git revision the examples are built from, so the manifests
+//! Embeds the git revision the pipeline is built from, so the manifests
 //! they write beside trained weights name the code that produced them
 //! (not whatever the work tree holds when the run starts).
 
@@ -6,15 +6,16 @@ fn main() {
     // Directories are scanned recursively for changes; `.git/index`
     // changes on `git add` / `git commit`, `.git/HEAD` on checkout.
     for p in [
-        ".git/HEAD",
-        ".git/index",
+        "../../.git/HEAD",
+        "../../.git/index",
         "build.rs",
         "Cargo.toml",
-        "Cargo.lock",
         "src",
-        "examples",
-        "tests",
-        "crates",
+        "../../Cargo.toml",
+        "../../Cargo.lock",
+        "../../examples",
+        "../../tests",
+        "../../crates",
     ] {
         println!("cargo:rerun-if-changed={p}");
     }
