@@ -9,16 +9,30 @@
 //! after the build.
 
 use anyhow::Result;
+use clap::Parser;
 use race_env::{BaselinePolicy, EvalConfig, Track, evaluate};
-use race_pipeline::cli::Flags;
 use race_pipeline::plot::report_outputs;
 
+/// Fly the baseline controller through the evaluation protocol.
+#[derive(Parser)]
+struct Cli {
+    /// Track: circle, figure8, splits, or a track TOML file.
+    #[arg(long, default_value = "splits")]
+    track: String,
+    /// Episodes.
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Seed of the start jitter.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["track", "episodes", "seed"])?;
-    let track = Track::load(flags.get("track").unwrap_or("splits"))?;
+    let cli = Cli::parse();
+    let track = Track::load(&cli.track)?;
     let mut cfg = EvalConfig::for_track(track.clone());
-    cfg.episodes = flags.parse_or("episodes", 10usize)?;
-    cfg.seed = flags.parse_or("seed", 0u64)?;
+    cfg.episodes = cli.episodes;
+    cfg.seed = cli.seed;
     cfg.record_trajectories = true;
     let mut policy = BaselinePolicy::new(&track, &cfg.env.airframe, Default::default())?;
     let t0 = std::time::Instant::now();

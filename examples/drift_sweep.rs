@@ -9,19 +9,18 @@
 //! a random direction per episode, as a visual-inertial odometry estimate
 //! does. Prints the table and writes `results/drift-<track>.json` and
 //! `results/drift-<track>.png` (success rate and lap time against drift).
-//! Flies the shipped teacher (`models/teacher-<track>.safetensors`); a few
+//! Flies the track's registered teacher (`models/index.toml`); a few
 //! seconds after the build.
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use anyhow::{Context, Result};
-use policy_tcn::MlpActorCritic;
+use clap::Parser;
 use race_env::{EvalConfig, EvalReport, Track, evaluate};
-use serde::Serialize;
-use race_pipeline::cli::Flags;
 use race_pipeline::manifest::{command_line, git_revision, write_json};
 use race_pipeline::plot::{Panel, Series, line_panels};
+use serde::Serialize;
 
 #[derive(Serialize)]
 struct Row {
@@ -39,27 +38,39 @@ struct Sweep {
     rows: Vec<Row>,
 }
 
+/// The teacher's success rate against simulated position drift.
+#[derive(Parser)]
+struct Cli {
+    /// Track: circle, figure8, splits, or a track TOML file.
+    #[arg(long, default_value = "circle")]
+    track: String,
+    /// Episodes per level.
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Seed of the start jitter.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Drift rates (m/s), comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0,0.05,0.1,0.2,0.3,0.5,0.75,1.0"
+    )]
+    levels: Vec<f32>,
+}
+
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["track", "episodes", "levels", "seed"])?;
-    let track = Track::load(flags.get("track").unwrap_or("circle"))?;
-    let episodes: usize = flags.parse_or("episodes", 10)?;
-    let seed: u64 = flags.parse_or("seed", 0)?;
-    let levels: Vec<f32> = flags
-        .get("levels")
-        .unwrap_or("0,0.05,0.1,0.2,0.3,0.5,0.75,1.0")
-        .split(',')
-        .map(|s| {
-            s.trim()
-                .parse::<f32>()
-                .with_context(|| format!("--levels: `{s}` is not a number"))
-        })
-        .collect::<Result<_>>()?;
+    let cli = Cli::parse();
+    let track = Track::load(&cli.track)?;
+    let (episodes, seed, levels) = (cli.episodes, cli.seed, cli.levels);
     if let Some(bad) = levels.iter().find(|l| !(l.is_finite() && **l >= 0.0)) {
         anyhow::bail!("--levels: drift rates must be finite and >= 0, got {bad}");
     }
-    let weights = race_pipeline::models::shipped_teacher_path(&track);
-    let mut teacher = MlpActorCritic::load(&weights)
-        .with_context(|| format!("no shipped teacher for `{}` ({weights})", track.name))?;
+    let registry = race_pipeline::registry::Registry::shipped()?;
+    let weights = race_pipeline::models::shipped_teacher_path(&registry, &track.name)
+        .with_context(|| format!("no teacher registered for `{}`", track.name))?;
+    let mut teacher = race_pipeline::models::load_teacher(&weights)?;
+    let weights = weights.display().to_string();
     println!("| drift (m/s) | success | lap time (s) |\n|---|---|---|");
     let mut rows = Vec::new();
     for &d in &levels {

@@ -1,257 +1,50 @@
-//! Render the encoder's training set: first-person images with ground truth
-//! along teacher rollouts (and perturbed ones) on every built-in track.
+//! Render the encoder's training set from a recipe: first-person images
+//! with ground truth along teacher rollouts (and perturbed poses) on every
+//! built-in track.
 //!
-//! `cargo run --release --example encoder_dataset [-- --images 36000] [--out data/encoder] [--seed 0]
-//! [--distractor-prob 0] [--max-blue-boxes 60] [--max-random-objects 60]`
+//! `cargo run --release --example encoder_dataset -- --recipe encoder [--images N] [--data DIR]`
 //!
-//! Per track (an equal share of `--images`): 32 envs fly the shipped
-//! teacher (`models/teacher-<track>.safetensors`; the baseline controller
-//! if there is none) from along-track starts, with Gaussian action noise
-//! of a per-episode scale in {0, 0.15, 0.3} so the flights wander off the
-//! teacher's line the way a student's will. Every third control step each
-//! env's body pose is kept; half of the kept poses are also perturbed
-//! (position σ = 0.3 m, roll/pitch σ = 8°, yaw σ = 15°). The clean scene is
-//! rendered (no hue, brightness or distractor disturbance: those are the
-//! test) and written in shards of 2048 images with their ground truth and a
-//! manifest (`byol_encoder::Dataset` reads it), and a preview grid with the
-//! ground-truth boxes to `results/encoder_dataset-preview.png`.
-//!
-//! `--distractor-prob P` (default 0, the shipped encoder's dataset) renders
-//! each group of 64 images, with probability P, in a scene holding
-//! 0..=`--max-blue-boxes` blue boxes and 0..=`--max-random-objects` random
-//! objects at a fresh placement (placement seeds ≥ 2³², never the
-//! evaluation's); their ground truth counts gates hidden behind the
-//! distractors as occluded, so the detector learns that a blue box is not a
-//! gate. These draws come from their own seeded stream, so P leaves the
-//! viewpoints and their perturbations unchanged.
+//! The dataset half of an encoder recipe (`configs/recipes/encoder*.toml`:
+//! `images`, `dataset_seed`, `flight_teachers`, `distractor_prob`, …;
+//! `--help` lists the overrides), rendered by
+//! `race_pipeline::train::dataset` into the recipe's `data` directory, with
+//! a preview grid (ground-truth boxes in red) at
+//! `results/encoder_dataset-preview.png`. 36 000 images take about 16 s.
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
-use anyhow::Result;
-use anyhow::bail;
-use byol_encoder::{DatasetManifest, DetectionConfig, GateRole, ShardLabels, ShardWriter};
-use gate_render::{
-    DistractorConfig, ImageBatch, Pose, RenderSettings, Renderer, RendererConfig, Scene,
-};
-use glam::{EulerRot, Quat, Vec3};
-use indicatif::{ProgressBar, ProgressStyle};
-use race_env::Track;
-use rand::rngs::SmallRng;
-use rand::{Rng, SeedableRng};
-use rand_distr::{Distribution, Normal};
-use race_pipeline::cli::Flags;
-use race_pipeline::manifest::{command_line, git_revision};
-use race_pipeline::rollout::PoseSampler;
+use std::path::{Path, PathBuf};
 
-const SHARD: usize = 2048;
-const ENVS: usize = 32;
-/// Images that share one scene choice (clean or one distractor placement).
-const GROUP: usize = 64;
+use anyhow::Result;
+use clap::Parser;
+use race_pipeline::recipe::{EncoderOverrides, EncoderRecipe, load, recipe_path};
+use race_pipeline::registry::Registry;
+
+/// Render an encoder dataset from a recipe.
+#[derive(Parser)]
+struct Cli {
+    /// Recipe file, or the name of a registered encoder (its recipe).
+    #[arg(long, default_value = "encoder")]
+    recipe: String,
+    /// The preview grid's PNG.
+    #[arg(long, default_value = "results/encoder_dataset-preview.png")]
+    preview: PathBuf,
+    #[command(flatten)]
+    overrides: EncoderOverrides,
+}
 
 fn main() -> Result<()> {
-    let flags = Flags::parse(&[
-        "images",
-        "out",
-        "seed",
-        "distractor-prob",
-        "max-blue-boxes",
-        "max-random-objects",
-    ])?;
-    let total: usize = flags.parse_or("images", 36_000)?;
-    let out = flags.get("out").unwrap_or("data/encoder").to_string();
-    let seed: u64 = flags.parse_or("seed", 0)?;
-    let distractor_prob: f32 = flags.parse_or("distractor-prob", 0.0)?;
-    if !(0.0..=1.0).contains(&distractor_prob) {
-        bail!("--distractor-prob must be in [0, 1], got {distractor_prob}");
-    }
-    let max_blue_boxes: usize = flags.parse_or("max-blue-boxes", 60)?;
-    let max_random_objects: usize = flags.parse_or("max-random-objects", 60)?;
-    let mut scene_rng = SmallRng::seed_from_u64(seed ^ 0xd157_7ac7_0125_0bb5);
-    let tracks = ["circle", "figure8", "splits"];
-    let mut renderer = Renderer::new(RendererConfig::default())?;
-    let size = renderer.camera().width as usize;
-    let mut sources = Vec::new();
-    let mut writer = ShardWriter::new(
-        &out,
-        DatasetManifest {
-            image_size: size,
-            seed,
-            tracks: tracks.iter().map(|s| s.to_string()).collect(),
-            command: command_line(),
-            git_revision: git_revision(),
-            distractor_prob,
-            max_blue_boxes,
-            max_random_objects,
-            ..Default::default()
-        },
+    let cli = Cli::parse();
+    let registry = Registry::shipped()?;
+    let file = recipe_path(&cli.recipe, &registry)?;
+    let recipe: EncoderRecipe = load(&file, &cli.overrides)?;
+    println!("recipe {} -> {}", file.display(), recipe.data);
+    race_pipeline::train::dataset::generate(
+        &recipe,
+        &registry,
+        Path::new(&recipe.data),
+        Some(&cli.preview),
     )?;
-    let bar = ProgressBar::new(total as u64);
-    bar.set_style(ProgressStyle::with_template(
-        "{elapsed_precise} [{bar:30}] {pos}/{len} images {msg}",
-    )?);
-    let mut rng = SmallRng::seed_from_u64(seed);
-    let mut preview: Option<ImageBatch> = None;
-    let mut preview_count = [0usize; 3];
-    let (mut images, mut labels) = (
-        Vec::new(),
-        ShardLabels {
-            image_size: size,
-            ..Default::default()
-        },
-    );
-    for (ti, name) in tracks.iter().enumerate() {
-        let share = total / tracks.len() + usize::from(ti < total % tracks.len());
-        let track = Track::load(name)?;
-        let scene = track.scene();
-        renderer.set_scene(&scene)?;
-        let mut sampler = PoseSampler::new(&track, ENVS, seed + ti as u64, 0.5, &[0.0, 0.15, 0.3])?;
-        let source = format!("{name}: {}", sampler.source);
-        bar.println(&source);
-        sources.push(source);
-        let mut made = 0;
-        let mut step = 0usize;
-        let mut pending: Vec<Pose> = Vec::new();
-        while made < share {
-            sampler.step()?;
-            step += 1;
-            if !step.is_multiple_of(3) {
-                continue;
-            }
-            for p in sampler.poses() {
-                pending.push(p);
-                if rng.random::<bool>() {
-                    pending.push(perturb(&p, &mut rng));
-                }
-            }
-            if pending.len() >= 256 || made + pending.len() >= share {
-                pending.truncate(share - made);
-                // Each group of GROUP images: the clean scene or, with
-                // probability P, one with a fresh distractor placement.
-                let mut batch = ImageBatch::zeros(0, size, size);
-                let mut truth = Vec::with_capacity(pending.len());
-                for group in pending.chunks(GROUP) {
-                    let distract =
-                        distractor_prob > 0.0 && scene_rng.random::<f32>() < distractor_prob;
-                    let group_scene = if distract {
-                        let cfg = DistractorConfig {
-                            blue_boxes: scene_rng.random_range(0..=max_blue_boxes),
-                            random_objects: scene_rng.random_range(0..=max_random_objects),
-                            seed: scene_rng.random::<u32>() as u64 | (1 << 32),
-                        };
-                        scene.clone().with_distractors(&cfg)
-                    } else {
-                        scene.clone()
-                    };
-                    set_scene_if_changed(&mut renderer, &group_scene)?;
-                    let b = renderer.render(group, &RenderSettings::default())?;
-                    batch.data.extend_from_slice(&b.data);
-                    batch.n += b.n;
-                    truth.extend(
-                        group
-                            .iter()
-                            .map(|p| group_scene.ground_truth(renderer.camera(), p)),
-                    );
-                }
-                images.extend_from_slice(&batch.data);
-                // Eight views per track, with their positive gates boxed.
-                if preview_count[ti] < 8 {
-                    let p = preview.get_or_insert_with(|| ImageBatch::zeros(0, size, size));
-                    for k in (0..batch.n)
-                        .step_by(batch.n / 8 + 1)
-                        .take(8 - preview_count[ti])
-                    {
-                        let mut img = batch.view(k).to_vec();
-                        for g in &truth[k] {
-                            if DetectionConfig::default().role(g) == GateRole::Positive {
-                                draw_box(&mut img, size, g.bbox_px);
-                            }
-                        }
-                        p.data.extend_from_slice(&img);
-                        p.n += 1;
-                        preview_count[ti] += 1;
-                    }
-                }
-                for (p, t) in pending.iter().zip(truth) {
-                    labels.tracks.push(name.to_string());
-                    let (x, y, z, w) = (p.rotation.x, p.rotation.y, p.rotation.z, p.rotation.w);
-                    labels
-                        .poses
-                        .push([p.position.x, p.position.y, p.position.z, x, y, z, w]);
-                    labels.truth.push(t);
-                }
-                made += pending.len();
-                bar.inc(pending.len() as u64);
-                pending.clear();
-                if labels.truth.len() >= SHARD {
-                    writer.write(&images, &labels)?;
-                    images.clear();
-                    labels.tracks.clear();
-                    labels.poses.clear();
-                    labels.truth.clear();
-                }
-            }
-        }
-    }
-    if !labels.truth.is_empty() {
-        writer.write(&images, &labels)?;
-    }
-    writer.manifest_mut().source = sources.join("; ");
-    if let Some(p) = preview.take() {
-        std::fs::create_dir_all("results")?;
-        p.upscaled(3).save_grid_png(
-            &(0..p.n).collect::<Vec<_>>(),
-            8,
-            "results/encoder_dataset-preview.png",
-        )?;
-        println!("wrote results/encoder_dataset-preview.png (ground-truth boxes in red)");
-    }
-    let manifest = writer.finish()?;
-    bar.finish();
-    println!(
-        "wrote {} images in {} shards to {out} ({:.0} s)",
-        manifest.count,
-        manifest.shards.len(),
-        bar.elapsed().as_secs_f64()
-    );
     Ok(())
-}
-
-/// Uploads `scene` unless the renderer already holds it (uploading
-/// rebuilds the mesh).
-fn set_scene_if_changed(renderer: &mut Renderer, scene: &Scene) -> Result<()> {
-    if renderer.scene() != scene {
-        renderer.set_scene(scene)?;
-    }
-    Ok(())
-}
-
-/// A pose moved off the flown one: position σ 0.3 m, roll/pitch σ 8°, yaw
-/// σ 15°.
-fn perturb(p: &Pose, rng: &mut SmallRng) -> Pose {
-    let g =
-        |rng: &mut SmallRng, s: f32| Normal::new(0.0f32, s).map(|n| n.sample(rng)).unwrap_or(0.0);
-    let dp = Vec3::new(g(rng, 0.3), g(rng, 0.3), g(rng, 0.3));
-    let dq = Quat::from_euler(
-        EulerRot::ZYX,
-        g(rng, 15f32.to_radians()),
-        g(rng, 8f32.to_radians()),
-        g(rng, 8f32.to_radians()),
-    );
-    Pose::new(p.position + dp, (dq * p.rotation).normalize())
-}
-
-/// Draws a red rectangle outline `[x0, y0, x1, y1]` (px) into an RGB image.
-fn draw_box(img: &mut [u8], size: usize, b: [f32; 4]) {
-    let clamp = |v: f32| (v.max(0.0) as usize).min(size - 1);
-    let (x0, y0, x1, y1) = (clamp(b[0]), clamp(b[1]), clamp(b[2]), clamp(b[3]));
-    let mut put = |x: usize, y: usize| img[(y * size + x) * 3..][..3].copy_from_slice(&[255, 0, 0]);
-    for x in x0..=x1 {
-        put(x, y0);
-        put(x, y1);
-    }
-    for y in y0..=y1 {
-        put(x0, y);
-        put(x1, y);
-    }
 }

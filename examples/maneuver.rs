@@ -15,9 +15,9 @@
 use std::fmt::Write as _;
 
 use anyhow::Result;
+use clap::Parser;
 use glam::{DVec3, EulerRot};
 use quad_dynamics::{Command, PositionController, QuadModel, QuadParams, Reference};
-use race_pipeline::cli::Flags;
 use race_pipeline::plot::{Panel, Series, line_panels};
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -29,9 +29,16 @@ enum Phase {
     Recover,
 }
 
+/// Fly the punch-and-flip manoeuvre with the position controller.
+#[derive(Parser)]
+struct Cli {
+    /// Airframe preset (`quad_dynamics::QuadParams::preset`).
+    #[arg(long, default_value = "agile_flight")]
+    airframe: String,
+}
+
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["airframe"])?;
-    let params = QuadParams::preset(flags.get("airframe").unwrap_or("agile_flight"))?;
+    let params = QuadParams::preset(&Cli::parse().airframe)?;
     let name = params.name.clone();
     let roll_limit = params.body_rate_max_rad_s[0];
     let model = QuadModel::new(params)?;

@@ -13,17 +13,27 @@
 //! second after the build.
 
 use anyhow::Result;
+use clap::Parser;
 use gate_render::{
     DistractorConfig, ImageBatch, Pose, RenderSettings, Renderer, RendererConfig, Scene,
 };
 use glam::{Quat, Vec3};
-use race_pipeline::cli::Flags;
+
+/// Render a track's camera views.
+#[derive(Parser)]
+struct Cli {
+    /// Track: circle, figure8, splits, or a track TOML file.
+    #[arg(long, default_value = "circle")]
+    track: String,
+    /// Output directory.
+    #[arg(long, default_value = "results")]
+    out: std::path::PathBuf,
+}
 
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["track", "out"])?;
-    let track = flags.get("track").unwrap_or("circle");
-    let out = std::path::PathBuf::from(flags.get("out").unwrap_or("results"));
-    let track_def = race_env::Track::load(track)?;
+    let cli = Cli::parse();
+    let out = cli.out;
+    let track_def = race_env::Track::load(&cli.track)?;
     let track = track_def.name.as_str();
     let scene: Scene = track_def.scene();
     let mut renderer = Renderer::new(RendererConfig::default())?;

@@ -18,8 +18,8 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use quad_dynamics::QuadParams;
 use race_env::Track;
-use race_planner::{Initialisation, PlannerConfig, Sample, plan};
 use race_pipeline::plot::{Panel, Series, line_panels, speed_trajectory_png, track_gates};
+use race_planner::{Initialisation, PlannerConfig, Sample, plan};
 
 /// Command-line options.
 #[derive(Parser, Debug)]

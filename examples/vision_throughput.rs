@@ -15,16 +15,28 @@ use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use byol_encoder::{Encoder, EncoderConfig};
+use clap::Parser;
 use gate_render::{ImageBatch, RenderSettings, Renderer, RendererConfig};
 use policy_tcn::{TcnConfig, TcnStudent, VisionStudent};
 use race_env::{ACTION_DIM, EnvConfig, RaceVecEnv, STUDENT_STATE_DIM, StepBuffers, Track, VecEnv};
-use race_pipeline::cli::Flags;
+
+/// Measure the vision student's closed-loop throughput.
+#[derive(Parser)]
+struct Cli {
+    /// Parallel envs.
+    #[arg(long, default_value_t = 64)]
+    envs: usize,
+    /// Control steps.
+    #[arg(long, default_value_t = 200)]
+    steps: usize,
+}
 
 fn main() -> Result<()> {
-    let flags = Flags::parse(&["envs", "steps"])?;
-    let n: usize = flags.parse_or("envs", 64)?;
-    let steps: usize = flags.parse_or("steps", 200)?;
-    let encoder = Encoder::load("models/encoder.safetensors")
+    let cli = Cli::parse();
+    let (n, steps) = (cli.envs, cli.steps);
+    // The shipped encoder (a fresh one of the same shape if absent).
+    let registry = race_pipeline::registry::Registry::shipped()?;
+    let encoder = Encoder::load(registry.resolve("encoder"))
         .or_else(|_| Encoder::new(EncoderConfig::default(), 0))?;
     let cfg = TcnConfig {
         embedding_dim: encoder.config().embedding_dim(),

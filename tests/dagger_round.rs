@@ -37,11 +37,8 @@ fn vision_student(encoder_seed: u64) -> VisionStudent {
 
 /// The shipped circle teacher, the labeller of every test here.
 fn circle_teacher() -> MlpActorCritic {
-    MlpActorCritic::load(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/models/teacher-circle.safetensors"
-    ))
-    .expect("shipped teacher")
+    let registry = race_pipeline::registry::Registry::shipped().expect("models/index.toml");
+    MlpActorCritic::load(registry.resolve("teacher-circle")).expect("shipped teacher")
 }
 
 #[test]

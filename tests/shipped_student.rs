@@ -8,15 +8,19 @@
 //! in at least 9 of 10 (`race -- --track <t>` measured 10/10 on each).
 
 use gate_render::{Renderer, RendererConfig};
-use policy_tcn::MlpActorCritic;
 use race_env::{EvalConfig, Track, evaluate, evaluate_with_renderer};
+use race_pipeline::models::{shipped_student, teacher_model_of};
+use race_pipeline::registry::Registry;
 
 fn check(track: Track, episodes: usize, min_successes: usize) {
-    let root = env!("CARGO_MANIFEST_DIR");
-    std::env::set_current_dir(root).expect("cd to the workspace root");
-    let (mut student, what) = race_pipeline::models::shipped_student(&track)
+    // Resolved through the registry, whatever the working directory.
+    let registry = Registry::shipped().expect("models/index.toml");
+    let loaded = shipped_student(&registry, &track.name)
         .expect("shipped student loads")
         .unwrap_or_else(|| panic!("no student shipped for {}", track.name));
+    let what = loaded.describe();
+    let spath = loaded.path.clone();
+    let mut student = loaded.student;
     let mut cfg = EvalConfig::for_track(track.clone());
     cfg.episodes = episodes;
     let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
@@ -29,10 +33,9 @@ fn check(track: Track, episodes: usize, min_successes: usize) {
         report.failures
     );
     // The teacher it was distilled from, as its manifest names it.
-    let tpath =
-        race_pipeline::models::teacher_of(&race_pipeline::models::shipped_student_path(&track))
-            .expect("the shipped student's manifest names its teacher");
-    let mut teacher = MlpActorCritic::load(&tpath).expect("the student's teacher");
+    let (tpath, mut teacher) =
+        teacher_model_of(&registry, &spath).expect("the shipped student's card names its teacher");
+    let tpath = tpath.display();
     let t = evaluate(&mut teacher, &cfg).expect("teacher");
     let (s, t) = (
         report.lap_time_mean_s.expect("student lap"),

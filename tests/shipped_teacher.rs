@@ -1,21 +1,28 @@
-//! End to end: the teachers shipped in `models/` (trained by the
-//! `train_teacher` example: `teacher-<track>` and the teacher the shipped
-//! student's manifest names, when another) load, and race their tracks under the
+//! End to end: the teachers registered in `models/index.toml` (trained by
+//! the `train_teacher` example) load, and race their tracks under the
 //! evaluation protocol with every episode successful and a lap time at
 //! least 30 % below the baseline controller's, as their manifests claim.
 
 use policy_tcn::MlpActorCritic;
 use race_env::{BaselinePolicy, EvalConfig, Track, evaluate};
+use race_pipeline::registry::{ModelKind, Registry};
 
+/// Every registered teacher of the track: the one the student was
+/// distilled from and the one it was fine-tuned from.
 fn check(track: Track) {
-    use race_pipeline::models::{shipped_student_path, shipped_teacher_path, teacher_of};
-    let root = env!("CARGO_MANIFEST_DIR");
-    let shipped = shipped_teacher_path(&track);
-    let students = teacher_of(&format!("{root}/{}", shipped_student_path(&track)))
-        .expect("the shipped student's manifest names its teacher");
-    check_one(&track, &format!("{root}/{shipped}"));
-    if students != shipped {
-        check_one(&track, &format!("{root}/{students}"));
+    let registry = Registry::shipped().expect("models/index.toml");
+    let teachers: Vec<_> = registry
+        .entries()
+        .iter()
+        .filter(|e| e.kind == ModelKind::Teacher && e.track.as_deref() == Some(&track.name))
+        .collect();
+    assert!(
+        !teachers.is_empty(),
+        "no teacher registered for {}",
+        track.name
+    );
+    for e in teachers {
+        check_one(&track, &registry.weights(e).display().to_string());
     }
 }
 

@@ -7,7 +7,9 @@
 //! `gate-render` (camera), `race-env` (tracks, rules, evaluation),
 //! `byol-encoder` (image encoder), `policy-tcn` (networks) and `ppo`.
 
+pub mod card;
 pub mod cli;
+pub mod encoder_report;
 pub mod flight;
 
 /// The global allocator for the examples. candle allocates a fresh buffer
@@ -17,7 +19,14 @@ pub mod flight;
 pub type ExampleAllocator = mimalloc::MiMalloc;
 pub mod manifest;
 pub mod models;
+pub mod optimal;
 pub mod plot;
+pub mod probe;
+pub mod race;
+pub mod recipe;
+pub mod registry;
 pub mod rollout;
+pub mod tables;
+pub mod train;
 
 pub use quad_dynamics;

@@ -31,21 +31,23 @@ pub struct PoseSampler {
 }
 
 impl PoseSampler {
-    /// `n` envs on `track`; `along_track_prob` of the episodes start spread
-    /// along the track (the rest at the start, jittered by 0.1 m).
+    /// `n` envs on `track` flown by the teacher at `teacher` (the baseline
+    /// controller when `None`); `along_track_prob` of the episodes start
+    /// spread along the track (the rest at the start, jittered by 0.1 m).
     pub fn new(
         track: &Track,
+        teacher: Option<&std::path::Path>,
         n: usize,
         seed: u64,
         along_track_prob: f32,
         noise_levels: &[f32],
     ) -> Result<Self> {
-        let path = crate::models::shipped_teacher_path(track);
-        let teacher = MlpActorCritic::load(&path).ok();
-        let source = if teacher.is_some() {
-            format!("teacher {path}")
-        } else {
-            format!("baseline controller (no {path})")
+        let (teacher, source) = match teacher {
+            Some(p) => (
+                Some(crate::models::load_teacher(p)?),
+                format!("teacher {}", p.display()),
+            ),
+            None => (None, "baseline controller".to_string()),
         };
         let mut cfg = EnvConfig::for_track(track.clone());
         cfg.init.along_track_prob = along_track_prob;
@@ -141,10 +143,14 @@ impl PoseSampler {
 }
 
 /// Body poses of one noise-free flight from the start (jittered by the
-/// env's default 0.1 m) until
-/// the first episode ends or `max_steps`: the frames of a lap.
-pub fn lap_poses(track: &Track, max_steps: usize) -> Result<Vec<Pose>> {
-    let mut s = PoseSampler::new(track, 1, 0, 0.0, &[0.0])?;
+/// env's default 0.1 m), flown by `teacher` (the baseline controller when
+/// `None`), until the first episode ends or `max_steps`: the frames of a lap.
+pub fn lap_poses(
+    track: &Track,
+    teacher: Option<&std::path::Path>,
+    max_steps: usize,
+) -> Result<Vec<Pose>> {
+    let mut s = PoseSampler::new(track, teacher, 1, 0, 0.0, &[0.0])?;
     let mut poses = vec![s.poses()[0]];
     for _ in 0..max_steps {
         if s.step()?[0] {

@@ -1,0 +1,553 @@
+//! Recipes: every setting of a training run, as a TOML file.
+//!
+//! A recipe file (`configs/recipes/*.toml`) is the one source of truth of
+//! the model it trains: [`TeacherRecipe`], [`StudentRecipe`] and
+//! [`EncoderRecipe`] list every field (no field is silently defaulted
+//! except the optional ones), unknown fields are errors, and
+//! [`Recipe::validate`] checks ranges with errors naming the field. The
+//! training examples take `--recipe FILE` (or a registered model's name)
+//! and, for every field, an optional command-line override (the
+//! `…Overrides` types, all `Option`s): given flags replace the file's
+//! values, nothing else does.
+//!
+//! ```
+//! use race_pipeline::recipe::{Recipe, TeacherOverrides, TeacherRecipe};
+//! let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+//!     .join("../../configs/recipes/teacher-circle.toml");
+//! let over = TeacherOverrides { steps: Some(1000), ..Default::default() };
+//! let r: TeacherRecipe = race_pipeline::recipe::load(&file, &over).unwrap();
+//! assert_eq!((r.track.as_str(), r.steps), ("circle", 1000));
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize, de::DeserializeOwned};
+
+/// What is wrong with a recipe.
+#[derive(Debug, thiserror::Error)]
+pub enum RecipeError {
+    /// The file could not be read.
+    #[error("reading recipe {path}: {source}")]
+    Io {
+        /// The recipe file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML, misses a field, or has an unknown one.
+    #[error("recipe {path}: {message}")]
+    Parse {
+        /// The recipe file.
+        path: PathBuf,
+        /// The parser's message, naming the field.
+        message: String,
+    },
+    /// A field's value is out of range.
+    #[error("recipe field `{field}`: {reason}")]
+    Invalid {
+        /// The field.
+        field: &'static str,
+        /// Why the value is rejected.
+        reason: String,
+    },
+}
+
+/// A recipe type: a complete, validated set of training settings.
+pub trait Recipe: Serialize + DeserializeOwned + Clone {
+    /// Checks every field's range; the error names the field.
+    fn validate(&self) -> Result<(), RecipeError>;
+}
+
+fn check(
+    ok: bool,
+    field: &'static str,
+    reason: impl FnOnce() -> String,
+) -> Result<(), RecipeError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(RecipeError::Invalid {
+            field,
+            reason: reason(),
+        })
+    }
+}
+
+fn probability(field: &'static str, p: f64) -> Result<(), RecipeError> {
+    check((0.0..=1.0).contains(&p), field, || {
+        format!("must be a probability in [0, 1], got {p}")
+    })
+}
+
+fn positive(field: &'static str, x: f64) -> Result<(), RecipeError> {
+    check(x.is_finite() && x > 0.0, field, || {
+        format!("must be finite and > 0, got {x}")
+    })
+}
+
+fn non_negative(field: &'static str, x: f64) -> Result<(), RecipeError> {
+    check(x.is_finite() && x >= 0.0, field, || {
+        format!("must be finite and >= 0, got {x}")
+    })
+}
+
+/// Reads the recipe file at `path`, replaces the fields `overrides` sets
+/// (a struct of `Option`s whose field names are the recipe's), and
+/// validates the result.
+pub fn load<R: Recipe, O: Serialize>(path: &Path, overrides: &O) -> Result<R, RecipeError> {
+    let text = std::fs::read_to_string(path).map_err(|source| RecipeError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    from_str(&text, overrides).map_err(|e| match e {
+        RecipeError::Parse { message, .. } => RecipeError::Parse {
+            path: path.to_path_buf(),
+            message,
+        },
+        other => other,
+    })
+}
+
+/// [`load`] from the recipe's text.
+pub fn from_str<R: Recipe, O: Serialize>(text: &str, overrides: &O) -> Result<R, RecipeError> {
+    let parse = |message: String| RecipeError::Parse {
+        path: PathBuf::from("<text>"),
+        message,
+    };
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| parse(e.to_string()))?;
+    // `None` fields serialise to nothing: only the given flags overlay.
+    let over = toml::Table::try_from(overrides).map_err(|e| parse(e.to_string()))?;
+    table.extend(over);
+    let recipe = R::deserialize(toml::Value::Table(table)).map_err(|e| parse(e.to_string()))?;
+    recipe.validate()?;
+    Ok(recipe)
+}
+
+/// Writes `recipe` as TOML (the form [`load`] reads).
+pub fn to_toml<R: Recipe>(recipe: &R) -> String {
+    toml::to_string(recipe).expect("recipes are plain tables of TOML values")
+}
+
+/// How the teacher's reward measures progress (`race_env::ProgressMode`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Progress {
+    /// Progress along the centre line between gate centres.
+    CenterLine,
+    /// Decrease of the distance to the target gate.
+    GateDistance,
+}
+
+impl From<Progress> for race_env::ProgressMode {
+    fn from(p: Progress) -> Self {
+        match p {
+            Progress::CenterLine => race_env::ProgressMode::CenterLine,
+            Progress::GateDistance => race_env::ProgressMode::GateDistance,
+        }
+    }
+}
+
+/// How a student run keeps its best round.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Select {
+    /// Most clean successes, then most probe successes, then the lap.
+    Robust,
+    /// Most clean successes, then the fastest clean lap.
+    Clean,
+}
+
+/// Declares a recipe struct (serde, every field required unless listed as
+/// optional) and its overrides struct (clap flags, every field an
+/// `Option`), from one field list, so the two cannot drift apart.
+macro_rules! recipe {
+    (
+        $(#[doc = $sdoc:literal])*
+        $name:ident / $over:ident {
+            $( $(#[doc = $doc:literal])* $field:ident : $ty:ty, )*
+        }
+        optional {
+            $( $(#[doc = $odoc:literal])* $ofield:ident : $oty:ty, )*
+        }
+    ) => {
+        $(#[doc = $sdoc])*
+        #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        pub struct $name {
+            $( $(#[doc = $doc])* pub $field: $ty, )*
+            $( $(#[doc = $odoc])* #[serde(default, skip_serializing_if = "Option::is_none")] pub $ofield: Option<$oty>, )*
+        }
+
+        #[doc = concat!("Command-line overrides of a [`", stringify!($name), "`]: each flag given replaces the recipe file's value.")]
+        #[derive(Clone, Debug, Default, PartialEq, Serialize, clap::Args)]
+        #[command(next_help_heading = "Recipe overrides (each defaults to the recipe file's value)")]
+        pub struct $over {
+            $( $(#[doc = $doc])* #[arg(long)] #[serde(skip_serializing_if = "Option::is_none")] pub $field: Option<$ty>, )*
+            $( $(#[doc = $odoc])* #[arg(long)] #[serde(skip_serializing_if = "Option::is_none")] pub $ofield: Option<$oty>, )*
+        }
+    };
+}
+
+recipe! {
+    /// The settings of a PPO teacher run (`train_teacher`).
+    TeacherRecipe / TeacherOverrides {
+        /// Track: a built-in name (circle, figure8, splits) or a TOML file.
+        track: String,
+        /// Environment steps to train for (the learning rate anneals over them).
+        steps: u64,
+        /// Seed of the initial weights, the envs and the sampling.
+        seed: u64,
+        /// Parallel environments.
+        envs: usize,
+        /// Evaluate (10 episodes) every this many PPO iterations.
+        eval_every: usize,
+        /// Weight of the perception-aware reward term per step (0: the ablation without it).
+        perception_weight: f32,
+        /// How the reward measures progress.
+        progress: Progress,
+        /// Share of episodes started along the track (the rest start at the start).
+        along_track_prob: f32,
+        /// Share of episodes started just after a random gate, flying on.
+        after_gate_prob: f32,
+        /// Passing within this many metres of a frame counts as a crash (training and checkpoint evaluation).
+        collision_margin: f32,
+        /// Stop once 10/10 and this many evaluations in a row did not better the best (0: run all steps).
+        patience: usize,
+        /// PPO rollout length per env and iteration.
+        rollout_steps: usize,
+        /// PPO minibatch size.
+        minibatch: usize,
+    }
+    optional {
+        /// Fine-tune this teacher (a registered name or a checkpoint path) instead of starting fresh.
+        init: String,
+        /// Training episode length in seconds (default: from the track, `Track::train_episode_s`).
+        episode_s: f64,
+        /// Evaluation episode limit in seconds (default: from the track, `Track::eval_time_limit_s`).
+        time_limit: f64,
+    }
+}
+
+impl Recipe for TeacherRecipe {
+    fn validate(&self) -> Result<(), RecipeError> {
+        check(self.steps >= 1, "steps", || "must be at least 1".into())?;
+        check(self.envs >= 1, "envs", || "must be at least 1".into())?;
+        check(self.eval_every >= 1, "eval_every", || {
+            "must be at least 1".into()
+        })?;
+        non_negative("perception_weight", self.perception_weight.into())?;
+        probability("along_track_prob", self.along_track_prob.into())?;
+        probability("after_gate_prob", self.after_gate_prob.into())?;
+        check(
+            self.along_track_prob + self.after_gate_prob <= 1.0,
+            "after_gate_prob",
+            || {
+                format!(
+                    "along_track_prob + after_gate_prob must be at most 1, got {} + {}",
+                    self.along_track_prob, self.after_gate_prob
+                )
+            },
+        )?;
+        non_negative("collision_margin", self.collision_margin.into())?;
+        check(self.rollout_steps >= 1, "rollout_steps", || {
+            "must be at least 1".into()
+        })?;
+        check(self.minibatch >= 1, "minibatch", || {
+            "must be at least 1".into()
+        })?;
+        if let Some(s) = self.episode_s {
+            positive("episode_s", s)?;
+        }
+        if let Some(s) = self.time_limit {
+            positive("time_limit", s)?;
+        }
+        Ok(())
+    }
+}
+
+recipe! {
+    /// The settings of a DAgger student run (`train_student`).
+    StudentRecipe / StudentOverrides {
+        /// Track: a built-in name or a TOML file.
+        track: String,
+        /// The teacher to distil (a registered name or a checkpoint path).
+        teacher: String,
+        /// The frozen image encoder (a registered name or a checkpoint path).
+        encoder: String,
+        /// DAgger rounds.
+        rounds: usize,
+        /// Seed of the network, the rollouts and the sampling.
+        seed: u64,
+        /// Parallel rollout environments.
+        envs: usize,
+        /// Control steps per env and round.
+        steps: usize,
+        /// Gradient updates per round.
+        updates: usize,
+        /// Weight λ of the latent-matching loss L_E.
+        lambda: f64,
+        /// Share of rollout episodes seen through the encoder's training augmentations.
+        augment: f64,
+        /// Random-convolution probability of an augmented episode.
+        random_conv_prob: f32,
+        /// Probability of cutout rectangles in an augmented episode.
+        cutout_prob: f32,
+        /// Most cutout rectangles.
+        max_cutouts: usize,
+        /// Largest cutout side (px).
+        max_cutout_px: usize,
+        /// Redraw the cutouts every this many control steps (0: once per episode).
+        cutout_period: usize,
+        /// Teacher takes over when the student's action is this far off (0: never).
+        takeover: f64,
+        /// Learning rate at the start of every round.
+        lr: f64,
+        /// Learning rate at the end of every round (cosine).
+        lr_final: f64,
+        /// β (share of teacher actions) of the first round.
+        beta_start: f64,
+        /// Rounds over which β falls to 0.
+        beta_rounds: usize,
+        /// TCN channels (ignored with `init`).
+        channels: usize,
+        /// TCN history length (ignored with `init`).
+        history: usize,
+        /// Probability that a 100-step period of the scene is disturbed (blue boxes, objects, brightness, hue): 0 keeps the test disturbances unseen.
+        scene_prob: f64,
+        /// Chance that a disturbed period has blue boxes.
+        blue_box_prob: f64,
+        /// Fewest blue boxes in a period that has them.
+        min_blue_boxes: usize,
+        /// Share of episodes with state noise of a per-episode std in [0, noise_max].
+        noise_prob: f64,
+        /// Largest per-episode state-noise std.
+        noise_max: f32,
+        /// Fixed state-noise std added in every episode.
+        state_noise: f32,
+        /// How the kept round is chosen.
+        select: Select,
+        /// Blue-box probe placements (0: one placement, seed 7).
+        box_placements: u64,
+    }
+    optional {
+        /// Continue from this student checkpoint (weights and input statistics).
+        init: String,
+        /// A fourth probe: the clean scene seen with this hue shift.
+        hue_probe: f32,
+    }
+}
+
+impl Recipe for StudentRecipe {
+    fn validate(&self) -> Result<(), RecipeError> {
+        check(self.rounds >= 1, "rounds", || "must be at least 1".into())?;
+        check(self.envs >= 1, "envs", || "must be at least 1".into())?;
+        check(self.steps >= 1, "steps", || "must be at least 1".into())?;
+        check(self.updates >= 1, "updates", || "must be at least 1".into())?;
+        non_negative("lambda", self.lambda)?;
+        probability("augment", self.augment)?;
+        probability("random_conv_prob", self.random_conv_prob.into())?;
+        probability("cutout_prob", self.cutout_prob.into())?;
+        non_negative("takeover", self.takeover)?;
+        positive("lr", self.lr)?;
+        positive("lr_final", self.lr_final)?;
+        probability("beta_start", self.beta_start)?;
+        probability("scene_prob", self.scene_prob)?;
+        probability("blue_box_prob", self.blue_box_prob)?;
+        check(self.min_blue_boxes <= 60, "min_blue_boxes", || {
+            format!("must be at most 60, got {}", self.min_blue_boxes)
+        })?;
+        probability("noise_prob", self.noise_prob)?;
+        non_negative("noise_max", self.noise_max.into())?;
+        non_negative("state_noise", self.state_noise.into())?;
+        if let Some(h) = self.hue_probe {
+            check(
+                h.is_finite() && (-1.0..=1.0).contains(&h),
+                "hue_probe",
+                || format!("must be a hue shift in [-1, 1] (fraction of the wheel), got {h}"),
+            )?;
+        }
+        check(
+            self.select == Select::Robust || (self.hue_probe.is_none() && self.box_placements == 0),
+            "select",
+            || {
+                "hue_probe and box_placements need select = \"robust\" (the probes pick the kept round)".into()
+            },
+        )?;
+        Ok(())
+    }
+}
+
+recipe! {
+    /// The settings of an encoder: its dataset (`encoder_dataset`) and its
+    /// training (`train_encoder`).
+    EncoderRecipe / EncoderOverrides {
+        /// Dataset directory (written by `encoder_dataset`, read by `train_encoder`).
+        data: String,
+        /// Images in the dataset (an equal share per built-in track).
+        images: usize,
+        /// Seed of the dataset's rollouts and perturbations.
+        dataset_seed: u64,
+        /// The teacher flying each built-in track's dataset rollouts, as `track=model` (a registered name or a checkpoint path); a track not listed is flown by the baseline controller.
+        flight_teachers: Vec<String>,
+        /// Share of 64-image groups rendered among blue boxes and random objects (0: a clean dataset, as in the paper).
+        distractor_prob: f32,
+        /// Most blue boxes in a distractor group.
+        max_blue_boxes: usize,
+        /// Most random objects in a distractor group.
+        max_random_objects: usize,
+        /// Training epochs.
+        epochs: usize,
+        /// Minibatch size.
+        batch: usize,
+        /// Seed of the weights and the batches.
+        seed: u64,
+        /// Train with the BYOL loss beside detection (false: detection only, the ablation).
+        byol: bool,
+    }
+    optional {}
+}
+
+impl Recipe for EncoderRecipe {
+    fn validate(&self) -> Result<(), RecipeError> {
+        check(self.images >= 64, "images", || {
+            format!("must be at least 64, got {}", self.images)
+        })?;
+        probability("distractor_prob", self.distractor_prob.into())?;
+        for t in &self.flight_teachers {
+            check(
+                t.split_once('=')
+                    .is_some_and(|(a, b)| !a.is_empty() && !b.is_empty()),
+                "flight_teachers",
+                || format!("entries look like `track=model`, got `{t}`"),
+            )?;
+        }
+        check(self.epochs >= 1, "epochs", || "must be at least 1".into())?;
+        check(self.batch >= 2, "batch", || "must be at least 2".into())?;
+        Ok(())
+    }
+}
+
+impl EncoderRecipe {
+    /// The teacher `flight_teachers` names for `track`, if any.
+    pub fn flight_teacher(&self, track: &str) -> Option<&str> {
+        self.flight_teachers
+            .iter()
+            .filter_map(|t| t.split_once('='))
+            .find(|(a, _)| *a == track)
+            .map(|(_, b)| b)
+    }
+}
+
+/// The recipe file a `--recipe` argument names: a path to a TOML file, or
+/// the name of a registered model (its recipe).
+pub fn recipe_path(
+    arg: &str,
+    registry: &crate::registry::Registry,
+) -> Result<PathBuf, crate::registry::RegistryError> {
+    if arg.ends_with(".toml") || Path::new(arg).is_file() {
+        return Ok(PathBuf::from(arg));
+    }
+    let entry = registry.get(arg)?;
+    Ok(registry.recipe(entry))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn recipes_dir() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/recipes")
+    }
+
+    #[test]
+    fn every_recipe_file_loads_and_round_trips() {
+        let mut n = 0;
+        for f in std::fs::read_dir(recipes_dir()).unwrap() {
+            let p = f.unwrap().path();
+            let name = p.file_name().unwrap().to_string_lossy().to_string();
+            if name.starts_with("teacher-") {
+                let r: TeacherRecipe = load(&p, &TeacherOverrides::default()).unwrap();
+                assert_eq!(
+                    from_str::<TeacherRecipe, _>(&to_toml(&r), &TeacherOverrides::default())
+                        .unwrap(),
+                    r
+                );
+            } else if name.starts_with("student-") {
+                let r: StudentRecipe = load(&p, &StudentOverrides::default()).unwrap();
+                assert_eq!(
+                    from_str::<StudentRecipe, _>(&to_toml(&r), &StudentOverrides::default())
+                        .unwrap(),
+                    r
+                );
+            } else {
+                let r: EncoderRecipe = load(&p, &EncoderOverrides::default()).unwrap();
+                assert_eq!(
+                    from_str::<EncoderRecipe, _>(&to_toml(&r), &EncoderOverrides::default())
+                        .unwrap(),
+                    r
+                );
+            }
+            n += 1;
+        }
+        assert!(n >= 9, "{n} recipe files");
+    }
+
+    #[test]
+    fn overrides_replace_only_the_given_fields() {
+        let p = recipes_dir().join("student-splits.toml");
+        let base: StudentRecipe = load(&p, &StudentOverrides::default()).unwrap();
+        let over = StudentOverrides {
+            rounds: Some(2),
+            select: Some(Select::Clean),
+            box_placements: Some(0),
+            hue_probe: None,
+            ..Default::default()
+        };
+        // The shipped Split-S recipe has a hue probe, which needs `robust`.
+        let e = load::<StudentRecipe, _>(&p, &over).unwrap_err().to_string();
+        assert!(e.contains("`select`"), "{e}");
+        let over = StudentOverrides {
+            rounds: Some(2),
+            ..Default::default()
+        };
+        let r: StudentRecipe = load(&p, &over).unwrap();
+        assert_eq!(r.rounds, 2);
+        assert_eq!(
+            StudentRecipe {
+                rounds: base.rounds,
+                ..r
+            },
+            base
+        );
+    }
+
+    #[test]
+    fn a_bad_recipe_is_an_error_naming_the_field() {
+        let p = recipes_dir().join("teacher-circle.toml");
+        let text = std::fs::read_to_string(&p).unwrap();
+        let cases = [
+            (text.replace("steps =", "stepz ="), "stepz"),
+            (text.replace("seed = 0\n", ""), "missing field `seed`"),
+            (
+                text.replace("progress = \"center-line\"", "progress = \"sideways\""),
+                "sideways",
+            ),
+            (
+                text.replace("after_gate_prob = 0.0", "after_gate_prob = 1.5"),
+                "`after_gate_prob`",
+            ),
+            (text.replace("envs = 128", "envs = 0"), "`envs`"),
+        ];
+        for (t, needle) in cases {
+            assert_ne!(t, text, "case {needle} did not change the text");
+            let e = from_str::<TeacherRecipe, _>(&t, &TeacherOverrides::default())
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(needle), "{needle}: {e}");
+        }
+        let e =
+            load::<TeacherRecipe, _>(Path::new("/nonexistent.toml"), &TeacherOverrides::default())
+                .unwrap_err();
+        assert!(e.to_string().contains("/nonexistent.toml"), "{e}");
+    }
+}

@@ -1,0 +1,297 @@
+//! Training of the gate-detector image encoder from an [`EncoderRecipe`]:
+//! detection (objectness, boxes, corners) plus BYOL on the augmented
+//! views (`byol_encoder::Trainer`), on the dataset `encoder_dataset`
+//! renders. The last 10 % of every shard is held out; 3000 held-out images
+//! are evaluated after every epoch (AP50, precision, recall, corner
+//! error), and every epoch's weights are written with their
+//! [`ModelCard`].
+
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use byol_encoder::{
+    Dataset, DetectionMetrics, EncoderConfig, StepLosses, TrainConfig, Trainer, evaluate_detection,
+};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand::rngs::SmallRng;
+use rand::seq::SliceRandom;
+
+use crate::card::{
+    CardDetails, CardRecipe, EncoderDetails, ModelCard, ModelKind, Parents, Provenance,
+};
+use crate::manifest::{command_line, git_revision};
+use crate::recipe::EncoderRecipe;
+
+/// The training and network settings of `recipe` (the network's image
+/// size is the dataset's).
+pub fn configs(recipe: &EncoderRecipe) -> (TrainConfig, EncoderConfig) {
+    let train = TrainConfig {
+        batch: recipe.batch,
+        byol_weight: if recipe.byol { 1.0 } else { 0.0 },
+        ..Default::default()
+    };
+    (train, EncoderConfig::default())
+}
+
+/// Trains the encoder of `recipe` on its dataset, writing the weights and
+/// card to `out` after every epoch and per-epoch metrics to `csv_path`.
+/// Returns the last epoch's held-out detection metrics.
+pub fn train(
+    recipe: &EncoderRecipe,
+    out: &Path,
+    csv_path: &Path,
+) -> Result<Option<DetectionMetrics>> {
+    let (cfg, enc_default) = configs(recipe);
+    let (data_dir, epochs, seed, byol) = (&recipe.data, recipe.epochs, recipe.seed, recipe.byol);
+    let (ds, ds_manifest) = Dataset::load(data_dir).with_context(|| {
+        format!("run `cargo run --release --example encoder_dataset -- --recipe <this recipe>` first (no dataset in {data_dir})")
+    })?;
+    let enc_cfg = EncoderConfig {
+        image_size: ds.image_size,
+        ..enc_default
+    };
+    // Held out: the last 10 % of every shard.
+    let mut train_idx = Vec::new();
+    let mut held_idx = Vec::new();
+    let mut start = 0;
+    for &count in &ds_manifest.shard_counts {
+        let cut = start + count - count / 10;
+        train_idx.extend(start..cut);
+        held_idx.extend(cut..start + count);
+        start += count;
+    }
+    let mut rng = SmallRng::seed_from_u64(seed);
+    let mut eval_idx = held_idx.clone();
+    eval_idx.shuffle(&mut rng);
+    eval_idx.truncate(3000);
+    eval_idx.sort_unstable();
+    let il = ds.image_len();
+    let eval_images: Vec<u8> = eval_idx
+        .iter()
+        .flat_map(|&i| ds.image(i).iter().copied())
+        .collect();
+    let eval_truth: Vec<_> = eval_idx
+        .iter()
+        .map(|&i| ds.labels.truth[i].clone())
+        .collect();
+    let steps_per_epoch = train_idx.len() / cfg.batch;
+    let total_steps = steps_per_epoch * epochs;
+    println!(
+        "dataset {data_dir}: {} images ({} train, {} held out, {} evaluated); {epochs} epochs × {steps_per_epoch} steps of {} (BYOL {byol})",
+        ds.len(),
+        train_idx.len(),
+        held_idx.len(),
+        eval_idx.len(),
+        cfg.batch
+    );
+    let mut trainer = Trainer::new(enc_cfg.clone(), cfg.clone(), total_steps, seed)?;
+    if let Some(d) = csv_path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let mut csv = std::io::BufWriter::new(
+        std::fs::File::create(csv_path)
+            .with_context(|| format!("creating {}", csv_path.display()))?,
+    );
+    let command = command_line();
+    writeln!(
+        csv,
+        "epoch,steps,loss,detection,objectness,boxes,corners,byol,tau,ap50,precision,recall,corner_error_px,images_per_s,wall_s"
+    )?;
+    let bar = ProgressBar::new(total_steps as u64);
+    bar.set_style(ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:30}] {pos}/{len} steps {msg}",
+    )?);
+    let t0 = Instant::now();
+    let mut batch_x = vec![0f32; cfg.batch * il];
+    let mut last: Option<DetectionMetrics> = None;
+    for epoch in 0..epochs {
+        train_idx.shuffle(&mut rng);
+        let mut sum = StepLosses::default();
+        let te = Instant::now();
+        for b in 0..steps_per_epoch {
+            let idx = &train_idx[b * cfg.batch..(b + 1) * cfg.batch];
+            for (k, &i) in idx.iter().enumerate() {
+                for (d, s) in batch_x[k * il..(k + 1) * il].iter_mut().zip(ds.image(i)) {
+                    *d = *s as f32 / 255.0;
+                }
+            }
+            let truth: Vec<_> = idx.iter().map(|&i| ds.labels.truth[i].clone()).collect();
+            let l = match trainer.step(&batch_x, &truth) {
+                Ok(l) => l,
+                Err(e) => {
+                    bar.abandon();
+                    anyhow::bail!(
+                        "training stopped: {e} (last good checkpoint: {})",
+                        out.display()
+                    );
+                }
+            };
+            sum.total += l.total;
+            sum.detection += l.detection;
+            sum.objectness += l.objectness;
+            sum.boxes += l.boxes;
+            sum.corners += l.corners;
+            sum.byol += l.byol;
+            sum.tau = l.tau;
+            bar.inc(1);
+            if b % 10 == 0 {
+                bar.set_message(format!(
+                    "epoch {} det {:.3} byol {:.3} {:.0} img/s",
+                    epoch + 1,
+                    l.detection,
+                    l.byol,
+                    ((b + 1) * cfg.batch) as f64 / te.elapsed().as_secs_f64()
+                ));
+            }
+        }
+        let ips = (steps_per_epoch * cfg.batch) as f64 / te.elapsed().as_secs_f64();
+        let m = evaluate_detection(
+            trainer.encoder(),
+            &eval_images,
+            &eval_truth,
+            &cfg.detection,
+            256,
+        )?;
+        let k = steps_per_epoch.max(1) as f32;
+        writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{:.1},{:.1}",
+            epoch + 1,
+            trainer.steps(),
+            sum.total / k,
+            sum.detection / k,
+            sum.objectness / k,
+            sum.boxes / k,
+            sum.corners / k,
+            sum.byol / k,
+            sum.tau,
+            m.ap50,
+            m.precision,
+            m.recall,
+            m.corner_error_px,
+            ips,
+            t0.elapsed().as_secs_f64()
+        )?;
+        csv.flush()?;
+        let line = format!(
+            "epoch {}: det {:.3} byol {:.3} | held-out AP50 {:.3} P {:.3} R {:.3} corner err {:.2} px | {ips:.0} img/s",
+            epoch + 1,
+            sum.detection / k,
+            sum.byol / k,
+            m.ap50,
+            m.precision,
+            m.recall,
+            m.corner_error_px
+        );
+        if bar.is_hidden() {
+            println!("{line}");
+        } else {
+            bar.println(line);
+        }
+        let card = ModelCard {
+            schema_version: crate::card::CARD_SCHEMA_VERSION,
+            kind: ModelKind::Encoder,
+            track: None,
+            parents: Parents::default(),
+            recipe: Some(CardRecipe::Encoder(recipe.clone())),
+            provenance: Provenance {
+                command: command.clone(),
+                seed,
+                git_revision: git_revision(),
+                renderer: None,
+                wall_time_s: t0.elapsed().as_secs_f64(),
+            },
+            evaluation: None,
+            probes: Vec::new(),
+            details: CardDetails::Encoder(EncoderDetails {
+                dataset_dir: data_dir.clone(),
+                dataset: ds_manifest.clone(),
+                train_images: train_idx.len(),
+                heldout_images: held_idx.len(),
+                epochs_done: epoch + 1,
+                steps: trainer.steps(),
+                encoder: enc_cfg.clone(),
+                training: cfg.clone(),
+                heldout: m,
+            }),
+        };
+        // Weights, configuration and card in one file, written as one unit.
+        trainer
+            .encoder()
+            .save_with_card(out, Some(&card.to_json()))?;
+        last = Some(m);
+    }
+    bar.finish();
+    println!(
+        "trained {} steps in {:.0} s -> {}",
+        trainer.steps(),
+        t0.elapsed().as_secs_f64(),
+        out.display()
+    );
+    Ok(last)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recipe::{EncoderOverrides, load};
+    use crate::registry::Registry;
+
+    /// Each shipped encoder's recipe derives the settings its card
+    /// recorded, and names the dataset (size, seed, distractors, flight
+    /// teachers) the card's dataset manifest recorded.
+    #[test]
+    fn the_shipped_recipes_reproduce_their_cards() {
+        let r = Registry::shipped().unwrap();
+        let mut n = 0;
+        for e in r.entries().iter().filter(|e| e.kind == ModelKind::Encoder) {
+            let recipe: EncoderRecipe = load(&r.recipe(e), &EncoderOverrides::default()).unwrap();
+            let card = ModelCard::read(r.weights(e)).unwrap();
+            let CardDetails::Encoder(d) = &card.details else {
+                panic!("{}: not an encoder card", e.name)
+            };
+            let (train, enc) = configs(&recipe);
+            assert_eq!(train, d.training, "{}: training", e.name);
+            assert_eq!(
+                EncoderConfig {
+                    image_size: d.encoder.image_size,
+                    ..enc
+                },
+                d.encoder,
+                "{}",
+                e.name
+            );
+            assert_eq!(d.epochs_done, recipe.epochs, "{}", e.name);
+            assert_eq!(d.dataset_dir, recipe.data, "{}", e.name);
+            assert_eq!(card.provenance.seed, recipe.seed, "{}", e.name);
+            let ds = &d.dataset;
+            assert_eq!(ds.count, recipe.images, "{}", e.name);
+            assert_eq!(ds.seed, recipe.dataset_seed, "{}", e.name);
+            assert_eq!(ds.distractor_prob, recipe.distractor_prob, "{}", e.name);
+            for track in ["circle", "figure8", "splits"] {
+                let recorded = ds
+                    .source
+                    .split("; ")
+                    .find_map(|s| s.strip_prefix(&format!("{track}: ")))
+                    .unwrap();
+                match recipe.flight_teacher(track) {
+                    Some(t) => {
+                        let p = r.resolve(t);
+                        assert!(
+                            recorded.starts_with("teacher ") && r.resolve(&recorded[8..]) == p,
+                            "{}: {track}: {recorded} vs {}",
+                            e.name,
+                            p.display()
+                        );
+                    }
+                    None => assert!(recorded.starts_with("baseline"), "{}: {recorded}", e.name),
+                }
+            }
+            n += 1;
+        }
+        assert_eq!(n, 3);
+    }
+}

@@ -1,0 +1,376 @@
+//! DAgger distillation of the teacher into the vision student from a
+//! [`StudentRecipe`].
+//!
+//! Each round renders the camera for every env at every control step,
+//! embeds the frames with the frozen encoder, mixes teacher and student
+//! actions (β from `beta_start` to 0 over `beta_rounds`; in a share
+//! `augment` of the episodes the student sees its frames through the
+//! encoder's training augmentations), labels every step with the teacher's
+//! action and latent, aggregates and retrains the TCN with `L_A + λ·L_E`
+//! (`policy_tcn::Dagger`). After every round the student flies the
+//! evaluation protocol (10 episodes, seeds `seed + 1000`, never the
+//! tables'), and with `select = robust` the probes of [`probe_configs`];
+//! the best round is kept with its [`ModelCard`].
+//!
+//! Domain randomisation (`policy_tcn::SceneRandomization`, a positive
+//! `scene_prob`) shows the student blue boxes, random objects, brightness
+//! and hue changes at other placements and levels than the tables': a
+//! recipe with it is labelled "disturbances seen". `scene_prob = 0` with
+//! `select = clean` keeps every test disturbance out of training and model
+//! selection, as in the paper (state noise is still seen unless
+//! `noise_prob = 0`).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use byol_encoder::Encoder;
+use gate_render::{Renderer, RendererConfig};
+use indicatif::ProgressBar;
+use policy_tcn::{
+    Dagger, DaggerConfig, MlpActorCritic, SceneRandomization, TcnConfig, TcnStudent, VisionStudent,
+};
+use race_env::{EnvConfig, EvalConfig, EvalReport, Track, evaluate_with_renderer};
+
+use crate::card::{
+    CardDetails, CardRecipe, ModelCard, ModelKind, Parents, Provenance, StudentDetails,
+};
+use crate::recipe::{Select, StudentRecipe};
+use crate::registry::Registry;
+
+/// The robustness probes run after every round with `select = robust`: 60
+/// blue boxes, 60 random objects (placement seed 7, not one the tables
+/// use), and state noise of std 0.2, 10 episodes each; with `hue = Some(h)`
+/// one more, the scene seen with hue shift `h`; with `box_placements = K >
+/// 0` the blue-box probe runs at the K placements seeded 100, 101, …
+/// instead of seed 7 (none of them the tables' seeds 0–7).
+pub fn probe_configs(base: &EvalConfig, hue: Option<f32>, box_placements: u64) -> Vec<EvalConfig> {
+    let boxes_at = |seed: u64| {
+        let mut boxes = base.clone();
+        boxes.distractors.blue_boxes = 60;
+        boxes.distractors.seed = seed;
+        boxes
+    };
+    let mut probes = if box_placements == 0 {
+        vec![boxes_at(7)]
+    } else {
+        (100..100 + box_placements).map(boxes_at).collect()
+    };
+    let mut objects = base.clone();
+    objects.distractors.random_objects = 60;
+    objects.distractors.seed = 7;
+    let mut noise = base.clone();
+    noise.env.disturbances.state_noise_std = 0.2;
+    probes.extend([objects, noise]);
+    if let Some(h) = hue {
+        let mut hued = base.clone();
+        hued.render.hue_shift = h;
+        probes.push(hued);
+    }
+    probes
+}
+
+/// Everything a student run is built from, derived from its recipe.
+pub struct StudentSetup {
+    /// The track.
+    pub track: Track,
+    /// The teacher's checkpoint.
+    pub teacher_path: PathBuf,
+    /// The encoder's checkpoint.
+    pub encoder_path: PathBuf,
+    /// The checkpoint `init` names, resolved.
+    pub init: Option<PathBuf>,
+    /// DAgger's settings.
+    pub dagger: DaggerConfig,
+    /// The TCN (the `init` checkpoint's when continuing).
+    pub tcn: TcnConfig,
+    /// The rollout env.
+    pub env: EnvConfig,
+    /// The per-round evaluation.
+    pub eval: EvalConfig,
+    /// The per-round probes (empty with `select = clean`).
+    pub probes: Vec<EvalConfig>,
+}
+
+/// Derives DAgger's, the TCN's, the env's and the evaluations' settings
+/// of `recipe` (the one place they are derived).
+pub fn setup(recipe: &StudentRecipe, registry: &Registry) -> Result<StudentSetup> {
+    let track = Track::load(&recipe.track)?;
+    let teacher_path = registry.resolve(&recipe.teacher);
+    let encoder_path = registry.resolve(&recipe.encoder);
+    let teacher = crate::models::load_teacher(&teacher_path)?;
+    let encoder = Encoder::load(&encoder_path)
+        .with_context(|| format!("loading the encoder {}", encoder_path.display()))?;
+    let init = recipe.init.as_deref().map(|r| registry.resolve(r));
+    let tcn = match &init {
+        Some(p) => TcnStudent::load(p)
+            .with_context(|| format!("loading init {}", p.display()))?
+            .config()
+            .clone(),
+        None => TcnConfig {
+            embedding_dim: encoder.config().embedding_dim(),
+            latent_dim: teacher.latent_dim(),
+            channels: recipe.channels,
+            history: recipe.history,
+            ..Default::default()
+        },
+    };
+    let dagger = DaggerConfig {
+        envs: recipe.envs,
+        steps_per_round: recipe.steps,
+        updates: recipe.updates,
+        augment_prob: recipe.augment,
+        augment: byol_encoder::AugmentConfig {
+            random_conv_prob: recipe.random_conv_prob,
+            cutout_prob: recipe.cutout_prob,
+            max_cutouts: recipe.max_cutouts,
+            max_cutout_px: recipe.max_cutout_px,
+            ..Default::default()
+        },
+        cutout_period_steps: recipe.cutout_period,
+        beta_start: recipe.beta_start,
+        beta_rounds: recipe.beta_rounds,
+        takeover: recipe.takeover,
+        lr: recipe.lr,
+        lr_final: Some(recipe.lr_final),
+        lambda: recipe.lambda,
+        scene: SceneRandomization {
+            prob: recipe.scene_prob,
+            blue_box_prob: recipe.blue_box_prob,
+            min_blue_boxes: recipe.min_blue_boxes,
+            ..Default::default()
+        },
+        state_noise_prob: recipe.noise_prob,
+        state_noise_max: recipe.noise_max,
+        ..Default::default()
+    };
+    let mut env = EnvConfig::for_track(track.clone());
+    // Half of the rollouts start along the track, so every segment is seen
+    // from the first round on.
+    env.init.along_track_prob = 0.5;
+    env.disturbances.state_noise_std = recipe.state_noise;
+    let mut eval = EvalConfig::for_track(track.clone());
+    eval.seed = recipe.seed + 1000;
+    let probes = match recipe.select {
+        Select::Robust => probe_configs(&eval, recipe.hue_probe, recipe.box_placements),
+        Select::Clean => Vec::new(),
+    };
+    Ok(StudentSetup {
+        track,
+        teacher_path,
+        encoder_path,
+        init,
+        dagger,
+        tcn,
+        env,
+        eval,
+        probes,
+    })
+}
+
+/// What a student run produced.
+pub struct StudentOutcome {
+    /// The kept round's clean evaluation (`None`: no round ran).
+    pub best: Option<EvalReport>,
+    /// The kept round.
+    pub best_round: usize,
+}
+
+/// Runs DAgger from `recipe`, keeping the best round at `out` (weights +
+/// card) and per-round metrics in `csv`.
+pub fn train(
+    recipe: &StudentRecipe,
+    registry: &Registry,
+    out: &Path,
+    csv: &Path,
+) -> Result<StudentOutcome> {
+    let s = setup(recipe, registry)?;
+    let teacher = MlpActorCritic::load(&s.teacher_path)?;
+    let encoder = Encoder::load(&s.encoder_path)?;
+    let tcn = match &s.init {
+        Some(p) => TcnStudent::load(p)?,
+        None => TcnStudent::new(s.tcn.clone(), recipe.seed)?,
+    };
+    let mut student = VisionStudent::new(tcn, encoder)?;
+    let mut dagger = Dagger::new(&student, s.dagger.clone(), s.env.clone(), recipe.seed)?;
+    let mut renderer = Renderer::new(RendererConfig::default())?;
+    if let Some(d) = csv.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let mut log = std::io::BufWriter::new(
+        std::fs::File::create(csv).with_context(|| format!("creating {}", csv.display()))?,
+    );
+    writeln!(
+        log,
+        "round,beta,samples,action_loss,latent_loss,fresh_action_loss,episodes,finished,teacher_share,disturbed_share,noisy_share,rollout_steps_per_s,eval_successes,eval_lap_time_s,probe_successes,wall_s"
+    )?;
+    println!(
+        "track {}: teacher {}, encoder {} (z = {}), {} rounds × {} envs × {} steps, λ = {}",
+        s.track.name,
+        s.teacher_path.display(),
+        s.encoder_path.display(),
+        s.tcn.embedding_dim,
+        recipe.rounds,
+        s.dagger.envs,
+        s.dagger.steps_per_round,
+        recipe.lambda
+    );
+    let bar = ProgressBar::new(recipe.rounds as u64);
+    let t0 = Instant::now();
+    let command = crate::manifest::command_line();
+    let mut best: Option<(EvalReport, usize)> = None;
+    let mut best_round = 0;
+    let mut all = Vec::new();
+    for r in 0..recipe.rounds {
+        let st = dagger.round(&mut student, &teacher, &mut renderer)?;
+        let report = evaluate_with_renderer(&mut student, &s.eval, Some(&mut renderer))?;
+        let probe_reports = s
+            .probes
+            .iter()
+            .map(|p| evaluate_with_renderer(&mut student, p, Some(&mut renderer)))
+            .collect::<race_env::Result<Vec<_>>>()?;
+        let probe_ok: usize = probe_reports.iter().map(|p| p.successes).sum();
+        writeln!(
+            log,
+            "{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.0},{},{},{},{:.1}",
+            r,
+            st.beta,
+            st.samples,
+            st.action_loss,
+            st.latent_loss,
+            st.fresh_action_loss,
+            st.episodes,
+            st.finished,
+            st.teacher_share,
+            st.disturbed_share,
+            st.noisy_share,
+            st.rollout_steps_per_s,
+            report.successes,
+            report.lap_time_mean_s.map_or(f64::NAN, |l| l),
+            probe_ok,
+            t0.elapsed().as_secs_f64()
+        )?;
+        log.flush()?;
+        let line = format!(
+            "round {r}: β {:.2} samples {} L_A {:.4} L_E {:.4} fresh L_A {:.4} | {}/{} finished, teacher {:.0} % | {:.0} steps/s | eval {}/10 lap {:?} probes {}/{} | {:.0} s",
+            st.beta,
+            st.samples,
+            st.action_loss,
+            st.latent_loss,
+            st.fresh_action_loss,
+            st.finished,
+            st.episodes,
+            100.0 * st.teacher_share,
+            st.rollout_steps_per_s,
+            report.successes,
+            report.lap_time_mean_s.map(|l| (l * 100.0).round() / 100.0),
+            probe_ok,
+            10 * s.probes.len(),
+            t0.elapsed().as_secs_f64(),
+        );
+        if bar.is_hidden() {
+            println!("{line}");
+        } else {
+            bar.println(line);
+        }
+        bar.inc(1);
+        all.push(st);
+        // Clean successes first; with robust selection then the probes'
+        // successes; then the clean lap time.
+        let better = match &best {
+            None => true,
+            Some((b, bp)) if report.successes != b.successes => report.successes > b.successes,
+            Some((_, bp)) if probe_ok != *bp => probe_ok > *bp,
+            Some((b, _)) => report.better_than(Some(b)),
+        };
+        if better {
+            best_round = r;
+            let card = ModelCard {
+                schema_version: crate::card::CARD_SCHEMA_VERSION,
+                kind: ModelKind::Student,
+                track: Some(s.track.name.clone()),
+                parents: Parents {
+                    teacher: Some(recipe.teacher.clone()),
+                    encoder: Some(recipe.encoder.clone()),
+                    init: recipe.init.clone(),
+                },
+                recipe: Some(CardRecipe::Student(recipe.clone())),
+                provenance: Provenance {
+                    command: command.clone(),
+                    seed: recipe.seed,
+                    git_revision: crate::manifest::git_revision(),
+                    renderer: Some(crate::manifest::renderer_label(&renderer)),
+                    wall_time_s: t0.elapsed().as_secs_f64(),
+                },
+                evaluation: Some(report.clone()),
+                probes: probe_reports.clone(),
+                details: CardDetails::Student(StudentDetails {
+                    rounds_done: r + 1,
+                    best_round,
+                    select: match recipe.select {
+                        Select::Robust => "robust".into(),
+                        Select::Clean => "clean".into(),
+                    },
+                    dagger: s.dagger.clone(),
+                    student: s.tcn.clone(),
+                    rounds: all.clone(),
+                }),
+            };
+            // Weights, configuration and card in one file, written as one unit.
+            student.tcn.save_with_card(out, Some(&card.to_json()))?;
+            best = Some((report, probe_ok));
+        }
+    }
+    bar.finish();
+    Ok(StudentOutcome {
+        best: best.map(|(r, _)| r),
+        best_round,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recipe::{StudentOverrides, load};
+
+    /// Each shipped student's recipe file derives exactly the settings its
+    /// model card recorded, and names the parents the card names.
+    #[test]
+    fn the_shipped_recipes_reproduce_their_cards() {
+        let r = Registry::shipped().unwrap();
+        let mut n = 0;
+        for e in r.entries().iter().filter(|e| e.kind == ModelKind::Student) {
+            let recipe: StudentRecipe = load(&r.recipe(e), &StudentOverrides::default()).unwrap();
+            let s = setup(&recipe, &r).unwrap();
+            let card = ModelCard::read(r.weights(e)).unwrap();
+            let CardDetails::Student(d) = &card.details else {
+                panic!("{}: not a student card", e.name)
+            };
+            assert_eq!(s.dagger, d.dagger, "{}: dagger", e.name);
+            assert_eq!(s.tcn, d.student, "{}: tcn", e.name);
+            assert_eq!(
+                d.rounds_done,
+                recipe.rounds.min(d.rounds_done),
+                "{}",
+                e.name
+            );
+            assert_eq!(card.provenance.seed, recipe.seed, "{}", e.name);
+            let parent = |f: &str| r.resolve(card.parent(f, &r.weights(e)).unwrap());
+            assert_eq!(parent("teacher"), s.teacher_path, "{}", e.name);
+            assert_eq!(parent("encoder"), s.encoder_path, "{}", e.name);
+            // The probes the kept round was selected with.
+            assert_eq!(card.probes.len(), s.probes.len(), "{}: probes", e.name);
+            for (p, c) in card.probes.iter().zip(&s.probes) {
+                assert_eq!(
+                    p.disturbances.blue_boxes, c.distractors.blue_boxes,
+                    "{}",
+                    e.name
+                );
+                assert_eq!(p.disturbances.hue_shift, c.render.hue_shift, "{}", e.name);
+            }
+            n += 1;
+        }
+        assert_eq!(n, 3);
+    }
+}
