@@ -4,11 +4,13 @@
 #
 #   bash scripts/pipeline.sh [track] [student rounds]    (default: circle 6)
 #
-# Runs in `runs/pipeline-<track>/` (gitignored), which starts empty: every
-# example there reads and writes `models/`, `data/` and `results/` relative
-# to it, so nothing shipped is read or overwritten (the encoder dataset
-# flies the baseline controller on the tracks that have no teacher in that
-# directory). Prints and writes each stage's wall time to
+# Every stage runs from the shipped recipe of its model
+# (`configs/recipes/`), with the overrides below, and writes into
+# `runs/pipeline-<track>/` (gitignored), which starts empty: the student is
+# distilled from the teacher trained here and sees through the encoder
+# trained here, and nothing shipped is read or overwritten (the encoder
+# dataset flies the baseline controller on the tracks with no teacher
+# here). Prints and writes each stage's wall time to
 # `runs/pipeline-<track>/timing.json`. Stop other jobs first: the timing
 # is only meaningful on an otherwise idle machine.
 set -euo pipefail
@@ -16,24 +18,17 @@ track="${1:-circle}"
 rounds="${2:-6}"
 case "$track" in
   # `--patience 20` stops 20 evaluations (1.6 M steps) after the last
-  # improvement once the teacher flies 10/10. Circle uses the gate-distance
-  # progress like the other tracks: with today's training terminations the
-  # shipped circle teacher's settings (centre-line progress, trained with
-  # older code) got stuck hovering before gate 1 (6 M steps) or gate 3
-  # (15 M steps, 0/10 at 13 M).
-  circle) teacher_flags=(--steps 15000000 --progress gate-distance --patience 20) ;;
-  figure8) teacher_flags=(--steps 15000000 --progress gate-distance --patience 20) ;;
-  splits) teacher_flags=(--steps 15000000 --progress gate-distance --after-gate-prob 0.3 --patience 20) ;;
+  # improvement once the teacher flies 10/10; every track uses the
+  # gate-distance progress.
+  circle|figure8|splits) teacher_flags=(--steps 15000000 --progress gate-distance --patience 20 --collision-margin 0) ;;
   *) echo "unknown track '$track' (circle, figure8, splits)" >&2; exit 2 ;;
 esac
-student_flags=(--track "$track" --rounds "$rounds")
-[ "$track" = splits ] && student_flags+=(--steps 450)
 
 root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
 cargo build --release --examples
 rev="$(git rev-parse HEAD)"
-dir="runs/pipeline-$track"
+dir="$root/runs/pipeline-$track"
 rm -rf "$dir"
 mkdir -p "$dir"
 cd "$dir"
@@ -50,13 +45,15 @@ stage() {
   stages+=("\"$name\": $dt")
 }
 
+ex() { "$root/target/release/examples/$1" "${@:2}"; }
 t_start=$SECONDS
-stage teacher cargo run --release --example train_teacher -- --track "$track" "${teacher_flags[@]}"
-stage dataset cargo run --release --example encoder_dataset
-stage encoder cargo run --release --example train_encoder
-stage student cargo run --release --example train_student -- "${student_flags[@]}"
+stage teacher ex train_teacher --recipe "teacher-$track" "${teacher_flags[@]}" --out "$dir/teacher.safetensors"
+stage dataset ex encoder_dataset --recipe encoder --data "$dir/data" --flight-teachers "$track=$dir/teacher.safetensors"
+stage encoder ex train_encoder --recipe encoder --data "$dir/data" --out "$dir/encoder.safetensors"
+stage student ex train_student --recipe "student-$track" --rounds "$rounds" \
+  --teacher "$dir/teacher.safetensors" --encoder "$dir/encoder.safetensors" --out "$dir/student.safetensors"
 total=$((SECONDS - t_start))
-stage race cargo run --release --example race -- --track "$track"
+stage race ex race --track "$track" --weights "$dir/student.safetensors"
 {
   echo "{"
   echo "  \"track\": \"$track\","

@@ -1,11 +1,24 @@
 //! # race-pipeline
 //!
-//! The umbrella package of the workspace: it holds the user-facing programs
-//! in `examples/` and the end-to-end tests in `tests/`, and this small
-//! library of helpers they share (plots, command-line flags, result files).
-//! The reusable pieces live in the crates: `quad-dynamics` (physics),
-//! `gate-render` (camera), `race-env` (tracks, rules, evaluation),
-//! `byol-encoder` (image encoder), `policy-tcn` (networks) and `ppo`.
+//! The top layer of the workspace: the drone-racing pipeline as a library.
+//! The programs in the repository's `examples/` are thin front-ends over it.
+//!
+//! - [`registry`]: the shipped models (`models/index.toml`), resolved
+//!   relative to the index file, never the working directory;
+//! - [`recipe`]: every training setting as a TOML file
+//!   (`configs/recipes/*.toml`) with flag overrides;
+//! - [`card`]: the typed model card written into every checkpoint;
+//! - [`train`]: the PPO teacher, the encoder's dataset and training, the
+//!   DAgger student;
+//! - [`tables`]: the paper's evaluation grid (Tables I–III, drift);
+//!   [`encoder_report`], [`probe`]: the encoder and student analyses;
+//! - [`race`], [`models`], [`flight`], [`plot`], [`optimal`]: loading and
+//!   flying policies, GIFs, plots, the minimum-time reference.
+//!
+//! The reusable pieces live in the crates below: `quad-dynamics`
+//! (physics), `gate-render` (camera), `race-env` (tracks, rules,
+//! evaluation), `byol-encoder` (image encoder), `policy-tcn` (networks),
+//! `ppo`, `race-planner` (time-optimal laps).
 
 pub mod card;
 pub mod cli;
@@ -17,6 +30,7 @@ pub mod flight;
 /// unmapped each time, and the resulting TLB shootdowns cost 3× in PPO
 /// update throughput on this 2-core machine. mimalloc reuses them.
 pub type ExampleAllocator = mimalloc::MiMalloc;
+pub mod maneuver;
 pub mod manifest;
 pub mod models;
 pub mod optimal;

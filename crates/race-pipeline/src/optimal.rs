@@ -72,3 +72,95 @@ pub fn read_time_optimal(track: &Track) -> Result<Option<TimeOptimalRef>> {
         source: path,
     }))
 }
+
+/// Prints the summary of a minimum-time plan of `track` (lap, solver,
+/// validation replay) and writes `<out_dir>/time-optimal-<track>.json`, the
+/// lap's PNG coloured by speed and the rotor thrusts' and body rates' PNG.
+pub fn report(track: &Track, p: &TimeOptimalPlan, out_dir: &std::path::Path) -> Result<()> {
+    use crate::plot::{Panel, Series, line_panels, speed_trajectory_png, track_gates};
+    use anyhow::Context;
+    use race_planner::Sample;
+    println!(
+        "{}: lap {:.3} s (point-mass bound {:.3} s, ratio {:.3}), max speed {:.1} m/s",
+        p.track,
+        p.lap_time_s,
+        p.point_mass_bound_s,
+        p.lap_time_s / p.point_mass_bound_s,
+        p.max_speed_m_s
+    );
+    println!(
+        "solver: {} after {} SCP iterations ({} Clarabel iterations), point mass {} after {}; {} keep-out rounds, {} keep-outs; {:.1} s wall",
+        p.solver_status,
+        p.iterations,
+        p.solver_iterations,
+        p.point_mass_report.status,
+        p.point_mass_report.iterations,
+        p.keep_out_rounds,
+        p.keep_outs,
+        p.wall_time_s
+    );
+    let v = &p.validation;
+    println!(
+        "replay: {} ({} gates), judged lap {:?} s, max position error {:.4} m, closest frame {:.3} m, min gate clearance {:?}",
+        v.end,
+        v.gates_passed,
+        v.judged_lap_time_s,
+        v.max_position_error_m,
+        v.closest_frame_m,
+        v.min_gate_clearance_m
+    );
+    std::fs::create_dir_all(out_dir)?;
+    let json = out_dir.join(format!("time-optimal-{}.json", track.name));
+    std::fs::write(&json, serde_json::to_string(&p)?)
+        .with_context(|| format!("writing {}", json.display()))?;
+    println!("wrote {}", json.display());
+    let png = out_dir.join(format!("time-optimal-{}.png", track.name));
+    let points: Vec<[f32; 3]> = p
+        .samples
+        .iter()
+        .map(|s| s.pos_m.map(|v| v as f32))
+        .collect();
+    let speed: Vec<f32> = p.samples.iter().map(|s| s.speed_m_s as f32).collect();
+    speed_trajectory_png(
+        &png,
+        &format!(
+            "{}: minimum-time lap {:.3} s, speed {:.1}–{:.1} m/s (blue → red)",
+            track.name,
+            p.lap_time_s,
+            speed.iter().copied().fold(f32::INFINITY, f32::min),
+            p.max_speed_m_s
+        ),
+        &track_gates(track),
+        &points,
+        &speed,
+        track.world_box.min_m,
+        track.world_box.max_m,
+    )?;
+    let controls = out_dir.join(format!("time-optimal-{}-controls.png", track.name));
+    let series = |f: &dyn Fn(&Sample) -> f64, name: &str| {
+        Series::new(name, p.samples.iter().map(|s| (s.t_s, f(s))).collect())
+    };
+    let panels = [
+        Panel {
+            title: "rotor thrust commands".into(),
+            x_label: "t (s)".into(),
+            y_label: "N".into(),
+            series: (0..4)
+                .map(|i| series(&|s| s.rotor_thrust_cmd_n[i], &format!("rotor {i}")))
+                .collect(),
+        },
+        Panel {
+            title: "body rates".into(),
+            x_label: "t (s)".into(),
+            y_label: "rad/s".into(),
+            series: ["roll", "pitch", "yaw"]
+                .iter()
+                .enumerate()
+                .map(|(i, n)| series(&|s| s.body_rates_rad_s[i], n))
+                .collect(),
+        },
+    ];
+    line_panels(&controls, &panels, 900, 600)?;
+    println!("wrote {} and {}", png.display(), controls.display());
+    Ok(())
+}
