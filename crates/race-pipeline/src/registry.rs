@@ -176,11 +176,12 @@ impl Registry {
                 file.schema_version
             )));
         }
-        let root = index
+        let parent = index
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."))
-            .to_path_buf();
+            .unwrap_or(Path::new("."));
+        // Canonical, so resolved paths read `…/models/x`, not `…/a/../models/x`.
+        let root = std::fs::canonicalize(parent).unwrap_or_else(|_| parent.to_path_buf());
         for (i, e) in file.model.iter().enumerate() {
             if file.model[..i].iter().any(|o| o.name == e.name) {
                 return Err(invalid(format!("model `{}` is listed twice", e.name)));
@@ -361,7 +362,10 @@ description = "test"
 "#,
         );
         let r = Registry::open(&p).unwrap();
-        assert_eq!(r.resolve("e"), dir.join("w/e.safetensors"));
+        assert_eq!(
+            r.resolve("e"),
+            std::fs::canonicalize(&dir).unwrap().join("w/e.safetensors")
+        );
         let err = r.get("nope").unwrap_err().to_string();
         assert!(
             err.contains("`nope`") && err.contains("registered: e"),
