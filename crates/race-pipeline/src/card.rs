@@ -64,6 +64,17 @@ pub enum CardRecipe {
     Encoder(EncoderRecipe),
 }
 
+impl CardRecipe {
+    /// The kind of model the recipe trains.
+    pub fn kind(&self) -> ModelKind {
+        match self {
+            CardRecipe::Teacher(_) => ModelKind::Teacher,
+            CardRecipe::Student(_) => ModelKind::Student,
+            CardRecipe::Encoder(_) => ModelKind::Encoder,
+        }
+    }
+}
+
 /// What a teacher run recorded.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -136,6 +147,17 @@ pub enum CardDetails {
     Student(StudentDetails),
     /// An encoder's.
     Encoder(EncoderDetails),
+}
+
+impl CardDetails {
+    /// The kind of model the details describe.
+    pub fn kind(&self) -> ModelKind {
+        match self {
+            CardDetails::Teacher(_) => ModelKind::Teacher,
+            CardDetails::Student(_) => ModelKind::Student,
+            CardDetails::Encoder(_) => ModelKind::Encoder,
+        }
+    }
 }
 
 /// The model card of one checkpoint.
@@ -439,11 +461,7 @@ impl ModelCard {
                 message,
             })
         };
-        let details_kind = match self.details {
-            CardDetails::Teacher(_) => ModelKind::Teacher,
-            CardDetails::Student(_) => ModelKind::Student,
-            CardDetails::Encoder(_) => ModelKind::Encoder,
-        };
+        let details_kind = self.details.kind();
         if details_kind != self.kind {
             return invalid(format!(
                 "kind `{}` but details of a {details_kind}",
@@ -451,11 +469,7 @@ impl ModelCard {
             ));
         }
         if let Some(r) = &self.recipe {
-            let recipe_kind = match r {
-                CardRecipe::Teacher(_) => ModelKind::Teacher,
-                CardRecipe::Student(_) => ModelKind::Student,
-                CardRecipe::Encoder(_) => ModelKind::Encoder,
-            };
+            let recipe_kind = r.kind();
             if recipe_kind != self.kind {
                 return invalid(format!(
                     "kind `{}` but the recipe of a {recipe_kind}",

@@ -88,13 +88,7 @@ pub fn train(
         cfg.batch
     );
     let mut trainer = Trainer::new(enc_cfg.clone(), cfg.clone(), total_steps, seed)?;
-    if let Some(d) = csv_path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
-    }
-    let mut csv = std::io::BufWriter::new(
-        std::fs::File::create(csv_path)
-            .with_context(|| format!("creating {}", csv_path.display()))?,
-    );
+    let mut csv = super::create_log(csv_path)?;
     let command = command_line();
     writeln!(
         csv,

@@ -10,6 +10,8 @@ pub mod teacher;
 
 use std::path::{Path, PathBuf};
 
+use anyhow::{Context, Result};
+
 /// Where a run writes by default: `runs/<recipe stem>.safetensors` (with
 /// `-<track>` when the track was overridden), so that no run overwrites a
 /// shipped model unless asked to.
@@ -38,4 +40,14 @@ pub fn log_path(out: &Path) -> PathBuf {
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
     out.with_file_name(format!("{stem}-train.csv"))
+}
+
+/// Creates the training log at `path` (and its directory), with an error
+/// naming it.
+pub fn create_log(path: &Path) -> Result<std::io::BufWriter<std::fs::File>> {
+    if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    Ok(std::io::BufWriter::new(f))
 }

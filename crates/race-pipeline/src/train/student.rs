@@ -195,12 +195,7 @@ pub fn train(
     let mut student = VisionStudent::new(tcn, encoder)?;
     let mut dagger = Dagger::new(&student, s.dagger.clone(), s.env.clone(), recipe.seed)?;
     let mut renderer = Renderer::new(RendererConfig::default())?;
-    if let Some(d) = csv.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
-    }
-    let mut log = std::io::BufWriter::new(
-        std::fs::File::create(csv).with_context(|| format!("creating {}", csv.display()))?,
-    );
+    let mut log = super::create_log(csv)?;
     writeln!(
         log,
         "round,beta,samples,action_loss,latent_loss,fresh_action_loss,episodes,finished,teacher_share,disturbed_share,noisy_share,rollout_steps_per_s,eval_successes,eval_lap_time_s,probe_successes,wall_s"

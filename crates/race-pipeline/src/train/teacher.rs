@@ -11,7 +11,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use policy_tcn::{MlpActorCritic, MlpConfig};
 use ppo::{Control, Ppo, PpoConfig};
@@ -143,12 +143,7 @@ pub fn train(
         "track {}: baseline lap {:?} s; training {} steps on {} envs (perception weight {})",
         s.track.name, baseline_lap, recipe.steps, recipe.envs, recipe.perception_weight
     );
-    if let Some(d) = csv.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
-    }
-    let mut log = std::io::BufWriter::new(
-        std::fs::File::create(csv).with_context(|| format!("creating {}", csv.display()))?,
-    );
+    let mut log = super::create_log(csv)?;
     let bar = ProgressBar::new(recipe.steps);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps {msg}")?
