@@ -217,6 +217,10 @@ recipe! {
         rollout_steps: usize,
         /// PPO minibatch size.
         minibatch: usize,
+        /// PPO optimisation epochs per rollout.
+        epochs: usize,
+        /// PPO learning rate at the start (it anneals linearly to a tenth).
+        lr: f64,
     }
     optional {
         /// Fine-tune this teacher (a registered name or a checkpoint path) instead of starting fresh.

@@ -85,6 +85,8 @@ pub fn setup(recipe: &TeacherRecipe, registry: &Registry) -> Result<TeacherSetup
     let ppo = PpoConfig {
         rollout_steps: recipe.rollout_steps,
         minibatch: recipe.minibatch,
+        epochs: recipe.epochs,
+        lr: recipe.lr,
         ..Default::default()
     };
     let mut eval = EvalConfig::for_track(track.clone());
