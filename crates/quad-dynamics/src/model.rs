@@ -224,6 +224,16 @@ impl QuadModel {
         let omega_min = params.motor_omega_min_rad_s;
         let omega_max =
             speed_for_thrust(&params.thrust_coeffs, thrust_max_n).min(params.motor_omega_max_rad_s);
+        // The rotor thrust limit may cap the speed below the motor's idle
+        // speed: then no speed range is left to command.
+        if omega_max.is_nan() || omega_max <= omega_min {
+            return Err(QuadError::InvalidParams {
+                field: "rotor_thrust_max_n",
+                reason: format!(
+                    "the rotor thrust limit ({thrust_max_n} N) is reached at {omega_max} rad/s, not above motor_omega_min_rad_s ({omega_min} rad/s)"
+                ),
+            });
+        }
         Ok(Self {
             integrator: Integrator::Rk4,
             inertia,
@@ -678,7 +688,14 @@ fn speed_for_thrust(coeffs: &[f64; 3], thrust_n: f64) -> f64 {
     if disc <= 0.0 {
         return 0.0;
     }
-    ((-c1 + disc.sqrt()) / (2.0 * c2)).max(0.0)
+    let w = if c1 > 0.0 {
+        // The same root, rationalised: `−c1 + √disc` cancels when c2 is
+        // tiny against c1 (a nearly linear curve) and would give 0.
+        2.0 * (thrust_n - c0) / (c1 + disc.sqrt())
+    } else {
+        (-c1 + disc.sqrt()) / (2.0 * c2)
+    };
+    w.max(0.0)
 }
 
 #[cfg(test)]

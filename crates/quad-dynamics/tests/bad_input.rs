@@ -77,6 +77,22 @@ fn invalid_parameters_name_the_field() {
         })
     ));
 
+    // A nearly linear thrust curve (a vanishing quadratic term) is a valid
+    // airframe: its speed range and hover speed follow from the line, not
+    // from a cancelling quadratic formula (which gave 0 and then panicked).
+    let mut p = QuadParams::flightmare();
+    p.thrust_coeffs[0] = f64::MIN_POSITIVE;
+    let m = QuadModel::new(p.clone()).expect("linear thrust curve");
+    let s = m.hover_state(glam::DVec3::ZERO, 0.0);
+    let hover_n = p.mass_kg * quad_dynamics::GRAVITY_M_S2 / 4.0;
+    for w in s.rotor_speed_rad_s {
+        let t = p.thrust_coeffs[1] * w + p.thrust_coeffs[2];
+        assert!(
+            (t - hover_n).abs() < 0.05 * hover_n,
+            "{w} rad/s gives {t} N, want ~{hover_n} N"
+        );
+    }
+
     let mut p = QuadParams::agile_flight();
     p.body_rate_max_rad_s = [10.0, -1.0, 4.0];
     assert!(matches!(
