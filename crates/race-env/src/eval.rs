@@ -284,6 +284,99 @@ pub fn evaluate_with_renderer(
     run_protocol(policy, cfg, renderer)
 }
 
+/// One closed-loop control step of a policy in a vectorised env, shared by
+/// the evaluation protocol and flight recording (so a recorded flight is
+/// flown exactly as evaluated): write the observations and privileged
+/// state, render the camera when a renderer is given, let the policy act,
+/// zero the actions of finished envs, and step the env without resets.
+#[derive(Debug)]
+pub struct ClosedLoop {
+    n: usize,
+    teacher: Vec<f32>,
+    student: Vec<f32>,
+    actions: Vec<f32>,
+    rewards: Vec<f32>,
+    images: ImageBatch,
+}
+
+impl ClosedLoop {
+    /// Buffers for `n` envs.
+    pub fn new(n: usize) -> Self {
+        Self {
+            n,
+            teacher: vec![0.0; n * TEACHER_OBS_DIM],
+            student: vec![0.0; n * STUDENT_STATE_DIM],
+            actions: vec![0.0; n * ACTION_DIM],
+            rewards: vec![0.0; n],
+            images: ImageBatch::default(),
+        }
+    }
+
+    /// The camera images of the last step that rendered (one per env, of
+    /// the poses before the step).
+    pub fn images(&self) -> &ImageBatch {
+        &self.images
+    }
+
+    /// One step: renders with `renderer` when given (the policy sees the
+    /// images then), acts, steps the envs not `done`; returns each env's
+    /// statistics when its episode ended in this step.
+    #[cfg(feature = "render")]
+    pub fn step(
+        &mut self,
+        env: &mut RaceVecEnv,
+        policy: &mut dyn Policy,
+        renderer: Option<&mut gate_render::Renderer>,
+        render: &RenderSettings,
+        done: &[bool],
+    ) -> Result<Vec<Option<crate::env::EpisodeStats>>> {
+        self.step_inner(env, policy, renderer, render, done)
+    }
+
+    fn step_inner(
+        &mut self,
+        env: &mut RaceVecEnv,
+        policy: &mut dyn Policy,
+        renderer: Option<&mut ImageRenderer>,
+        render: &RenderSettings,
+        done: &[bool],
+    ) -> Result<Vec<Option<crate::env::EpisodeStats>>> {
+        let n = self.n;
+        env.write_teacher_obs(&mut self.teacher)?;
+        env.write_student_state(&mut self.student)?;
+        let privileged: Vec<Privileged> = (0..n)
+            .map(|i| Privileged {
+                state: *env.state(i),
+                target_gate: env.target_gate(i),
+                gates_passed: env.gates_passed(i),
+                time_s: env.episode_time_s(i),
+            })
+            .collect();
+        let imgs = match renderer {
+            Some(r) => {
+                r.render_into(&env.body_poses(), render, &mut self.images)?;
+                Some(&self.images)
+            }
+            None => None,
+        };
+        let input = PolicyInput {
+            n,
+            teacher_obs: &self.teacher,
+            student_state: &self.student,
+            images: imgs,
+            privileged: &privileged,
+        };
+        policy.act(&input, &mut self.actions)?;
+        // A policy's bad action for a finished env must not stop the others.
+        for (i, d) in done.iter().enumerate() {
+            if *d {
+                self.actions[i * ACTION_DIM..(i + 1) * ACTION_DIM].fill(0.0);
+            }
+        }
+        env.step_no_reset(&self.actions, done, &mut self.rewards)
+    }
+}
+
 fn run_protocol(
     policy: &mut dyn Policy,
     cfg: &EvalConfig,
@@ -325,47 +418,17 @@ fn run_protocol(
     for i in 0..n {
         policy.reset(i);
     }
-    let mut teacher = vec![0.0; n * TEACHER_OBS_DIM];
-    let mut student = vec![0.0; n * STUDENT_STATE_DIM];
-    let mut actions = vec![0.0; n * ACTION_DIM];
-    let mut rewards = vec![0.0; n];
     let mut done = vec![false; n];
     let mut ends: Vec<Option<crate::env::EpisodeStats>> = vec![None; n];
-    let mut images = ImageBatch::default();
     let mut trajectories = vec![Vec::new(); if cfg.record_trajectories { n } else { 0 }];
+    let mut lp = ClosedLoop::new(n);
     while done.iter().any(|d| !d) {
-        env.write_teacher_obs(&mut teacher)?;
-        env.write_student_state(&mut student)?;
-        let privileged: Vec<Privileged> = (0..n)
-            .map(|i| Privileged {
-                state: *env.state(i),
-                target_gate: env.target_gate(i),
-                gates_passed: env.gates_passed(i),
-                time_s: env.episode_time_s(i),
-            })
-            .collect();
-        let imgs = match renderer.as_deref_mut() {
-            Some(r) if policy.needs_images() => {
-                r.render_into(&env.body_poses(), &cfg.render, &mut images)?;
-                Some(&images)
-            }
-            _ => None,
+        let r = if policy.needs_images() {
+            renderer.as_deref_mut()
+        } else {
+            None
         };
-        let input = PolicyInput {
-            n,
-            teacher_obs: &teacher,
-            student_state: &student,
-            images: imgs,
-            privileged: &privileged,
-        };
-        policy.act(&input, &mut actions)?;
-        // A policy's bad action for a finished env must not stop the others.
-        for (i, d) in done.iter().enumerate() {
-            if *d {
-                actions[i * ACTION_DIM..(i + 1) * ACTION_DIM].fill(0.0);
-            }
-        }
-        let finished = env.step_no_reset(&actions, &done, &mut rewards)?;
+        let finished = lp.step_inner(&mut env, policy, r, &cfg.render, &done)?;
         for (i, f) in finished.into_iter().enumerate() {
             if cfg.record_trajectories && !done[i] {
                 trajectories[i].push(env.state(i).pos_world.as_vec3().to_array());

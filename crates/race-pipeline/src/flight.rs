@@ -2,12 +2,9 @@
 //! animated GIF (first-person view beside a top view).
 
 use anyhow::{Result, anyhow};
-use gate_render::{ImageBatch, Renderer};
+use gate_render::Renderer;
 use plotters::prelude::*;
-use race_env::{
-    ACTION_DIM, EvalConfig, Policy, PolicyInput, Privileged, RaceVecEnv, STUDENT_STATE_DIM,
-    TEACHER_OBS_DIM, Track,
-};
+use race_env::{ClosedLoop, EvalConfig, Policy, RaceVecEnv, Track};
 
 /// Frames and positions of one episode.
 #[derive(Clone, Debug, Default)]
@@ -38,38 +35,17 @@ pub fn record_flight(
     let mut env = RaceVecEnv::new(cfg.clone(), 1, eval.seed)?;
     renderer.set_scene(&cfg.track.scene().with_distractors(&eval.distractors))?;
     policy.reset(0);
-    let mut teacher = vec![0.0; TEACHER_OBS_DIM];
-    let mut student = vec![0.0; STUDENT_STATE_DIM];
-    let mut actions = vec![0.0; ACTION_DIM];
-    let mut rewards = vec![0.0; 1];
-    let mut images = ImageBatch::default();
     let mut flight = Flight {
         side: renderer.camera().width as usize,
         ..Default::default()
     };
+    // The evaluation's own closed loop, always rendering (the GIF's frames).
+    let mut lp = ClosedLoop::new(1);
     for _ in 0..max_steps {
-        env.write_teacher_obs(&mut teacher)?;
-        env.write_student_state(&mut student)?;
-        renderer.render_into(&env.body_poses(), &eval.render, &mut images)?;
-        flight.frames.push(images.view(0).to_vec());
-        flight
-            .positions
-            .push(env.state(0).pos_world.as_vec3().to_array());
-        let privileged = [Privileged {
-            state: *env.state(0),
-            target_gate: env.target_gate(0),
-            gates_passed: env.gates_passed(0),
-            time_s: env.episode_time_s(0),
-        }];
-        let input = PolicyInput {
-            n: 1,
-            teacher_obs: &teacher,
-            student_state: &student,
-            images: Some(&images),
-            privileged: &privileged,
-        };
-        policy.act(&input, &mut actions)?;
-        let ended = env.step_no_reset(&actions, &[false], &mut rewards)?;
+        let position = env.state(0).pos_world.as_vec3().to_array();
+        let ended = lp.step(&mut env, policy, Some(renderer), &eval.render, &[false])?;
+        flight.frames.push(lp.images().view(0).to_vec());
+        flight.positions.push(position);
         if let Some(Some(s)) = ended.into_iter().next() {
             flight.end = s.end.reason();
             break;
