@@ -39,7 +39,9 @@
 //! position on the line from the previous gate's centre (the start, for the
 //! first gate) to the target gate's, capped at the target gate (overshooting
 //! a gate without passing it earns nothing; [`ProgressMode::GateDistance`]
-//! uses minus the distance to the target gate's centre instead), and `p_c` the target gate's centre in
+//! uses minus the distance to the target gate's centre instead,
+//! [`ProgressMode::Reference`] the arc length along a reference path such as
+//! the minimum-time lap), and `p_c` the target gate's centre in
 //! normalised image coordinates (`r_p = 0` when it is behind the camera).
 
 use std::sync::Arc;
@@ -110,6 +112,14 @@ pub enum ProgressMode {
     /// tracks with gates at an angle to their segment (Figure8, Split-S)
     /// need for PPO to recover.
     GateDistance,
+    /// Arc length along a reference path ([`EnvConfig::reference_path_m`],
+    /// e.g. the minimum-time lap of `race-planner`), projected within the
+    /// stretch of the path between the previous gate and the target gate:
+    /// the racing line passes gates off-centre and at an angle, which the
+    /// two modes above (aimed at gate centres) do not reward. The stretch
+    /// from the last gate back to the first (a second lap) falls back to
+    /// the centre line.
+    Reference,
 }
 
 /// Reward weights (per step).
@@ -246,6 +256,11 @@ pub struct EnvConfig {
     pub collision_margin_m: f32,
     /// Observation written through [`VecEnv`] (default: teacher).
     pub obs_kind: ObsKind,
+    /// The path [`ProgressMode::Reference`] measures progress along (m,
+    /// world frame, from the start through every gate in order); empty
+    /// otherwise (default).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub reference_path_m: Vec<[f32; 3]>,
 }
 
 impl Default for EnvConfig {
@@ -262,6 +277,7 @@ impl Default for EnvConfig {
             miss_margin_m: 4.0,
             collision_margin_m: 0.0,
             obs_kind: ObsKind::Teacher,
+            reference_path_m: Vec::new(),
         }
     }
 }
@@ -324,6 +340,22 @@ impl EnvConfig {
                 format!(
                     "jitter_m >= 0, along_track_prob and after_gate_prob in [0, 1] with a sum <= 1, got {:?}",
                     self.init
+                ),
+            );
+        }
+        if self.reward.progress_mode == ProgressMode::Reference
+            && (self.reference_path_m.len() < 2
+                || self
+                    .reference_path_m
+                    .iter()
+                    .flatten()
+                    .any(|v| !v.is_finite()))
+        {
+            return bad(
+                "reference_path_m",
+                format!(
+                    "progress_mode = reference needs a path of at least 2 finite points, got {} points",
+                    self.reference_path_m.len()
                 ),
             );
         }
@@ -583,6 +615,50 @@ struct Shared {
     gates: Vec<Gate>,
     mapping: ActionMapping,
     noise: Normal<f32>,
+    /// The reference path's points, their cumulative arc length, and the
+    /// index of the point nearest each gate (non-decreasing), for
+    /// [`ProgressMode::Reference`]; empty otherwise.
+    reference: Vec<Vec3>,
+    reference_s: Vec<f32>,
+    reference_gate: Vec<usize>,
+}
+
+/// The points of a reference path, their cumulative arc length, and for
+/// each gate the index of the path point nearest it, searched forward from
+/// the previous gate's (so a path through every gate in order maps each
+/// gate to its own passage).
+fn reference_geometry(path: &[[f32; 3]], gates: &[Gate]) -> (Vec<Vec3>, Vec<f32>, Vec<usize>) {
+    let pts: Vec<Vec3> = path.iter().map(|p| Vec3::from_array(*p)).collect();
+    let mut cum = Vec::with_capacity(pts.len());
+    let mut s = 0.0;
+    for (k, p) in pts.iter().enumerate() {
+        if k > 0 {
+            s += (*p - pts[k - 1]).length();
+        }
+        cum.push(s);
+    }
+    let mut idx = Vec::with_capacity(gates.len());
+    let mut from = 0;
+    for g in gates {
+        let c = g.position();
+        let d = |k: usize| (pts[k] - c).length();
+        // The first passage within a metre, at its closest point; a path
+        // that crosses itself may come nearer the gate later in the lap.
+        let k = match (from..pts.len()).find(|&k| d(k) < 1.0) {
+            Some(mut k) => {
+                while k + 1 < pts.len() && d(k + 1) < d(k) {
+                    k += 1;
+                }
+                k
+            }
+            None => (from..pts.len())
+                .min_by(|&a, &b| d(a).total_cmp(&d(b)))
+                .unwrap_or(from),
+        };
+        idx.push(k);
+        from = k;
+    }
+    (pts, cum, idx)
 }
 
 /// The racing environment, vectorised over `n` envs with rayon.
@@ -627,9 +703,43 @@ impl Shared {
         if self.cfg.reward.progress_mode == ProgressMode::GateDistance {
             return -(p - b).length();
         }
+        let n = self.n_gates();
+        if self.cfg.reward.progress_mode == ProgressMode::Reference
+            && (passed == 0 || !passed.is_multiple_of(n))
+        {
+            let i0 = if passed == 0 {
+                0
+            } else {
+                self.reference_gate[(passed - 1) % n]
+            };
+            let i1 = self.reference_gate[passed % n];
+            return self.reference_progress(i0, i1, p);
+        }
         let len = (b - a).length();
         let d = (b - a).normalize_or_zero();
         (p - a).dot(d).min(len)
+    }
+
+    /// Arc length of the point of the reference path between points `i0`
+    /// and `i1` nearest `p`.
+    fn reference_progress(&self, i0: usize, i1: usize, p: Vec3) -> f32 {
+        let (pts, cum) = (&self.reference, &self.reference_s);
+        let mut best = (f32::INFINITY, cum[i0]);
+        for k in i0..i1.max(i0 + 1).min(pts.len() - 1) {
+            let (a, b) = (pts[k], pts[k + 1]);
+            let ab = b - a;
+            let len2 = ab.length_squared();
+            let t = if len2 > 0.0 {
+                ((p - a).dot(ab) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let d2 = (a + ab * t - p).length_squared();
+            if d2 < best.0 {
+                best = (d2, cum[k] + t * (cum[k + 1] - cum[k]));
+            }
+        }
+        best.1
     }
 
     fn body_pose(q: &QuadState) -> Pose {
@@ -889,12 +999,21 @@ impl RaceVecEnv {
                 reason: e.to_string(),
             }
         })?;
+        let (reference, reference_s, reference_gate) =
+            if cfg.reward.progress_mode == ProgressMode::Reference {
+                reference_geometry(&cfg.reference_path_m, &gates)
+            } else {
+                (Vec::new(), Vec::new(), Vec::new())
+            };
         let shared = Arc::new(Shared {
             cfg,
             model,
             gates,
             mapping,
             noise,
+            reference,
+            reference_s,
+            reference_gate,
         });
         let envs = (0..n)
             .map(|i| {

@@ -94,6 +94,60 @@ fn gate_distance_progress_still_points_at_the_gate_after_an_overshoot() {
 }
 
 #[test]
+fn reference_progress_follows_the_reference_path_not_the_gate_centres() {
+    let cfg = RewardConfig {
+        progress_mode: ProgressMode::Reference,
+        progress: 1.0,
+        perception: 0.0,
+        body_rate: 0.0,
+        crash: 0.0,
+        gate: 0.0,
+    };
+    // Without a path the env refuses the mode, naming the field.
+    let track = env_with(RewardConfig::default()).config().track.clone();
+    let mut bad = EnvConfig::for_track(track.clone());
+    bad.reward = cfg;
+    let e = RaceVecEnv::new(bad.clone(), 1, 0).unwrap_err().to_string();
+    assert!(e.contains("reference_path_m"), "{e}");
+    // A path that swings 2 m to the side between the start and gate 0
+    // (through (0, 2, 2)) and then runs straight through both gates.
+    let mut path = Vec::new();
+    for k in 0..=50 {
+        let x = -5.0 + 10.0 * k as f32 / 50.0;
+        let y = 2.0 * (1.0 - (x / 5.0).powi(2)).max(0.0);
+        path.push([x, y, 2.0]);
+    }
+    for k in 1..=50 {
+        path.push([5.0 + 5.0 * k as f32 / 50.0, 0.0, 2.0]);
+    }
+    bad.reference_path_m = path;
+    let mut env = RaceVecEnv::new(bad, 1, 0).expect("env with a reference path");
+    let step_from = |env: &mut RaceVecEnv, p: DVec3, v: DVec3| {
+        let mut st = env.model().hover_state(p, 0.0);
+        st.vel_world = v;
+        env.set_state(0, st).expect("test step");
+        let hover = env.action_mapping().to_action(9.81, [0.0; 3]);
+        let mut out = StepBuffers::new(1, env.obs_dim());
+        env.step(&hover, &mut out).expect("test step");
+        out.rewards[0]
+    };
+    // On the swing's crest, moving along it (+x) earns ≈ its speed × dt;
+    // moving straight at gate 0's centre from there earns less than that.
+    let along = step_from(
+        &mut env,
+        DVec3::new(0.0, 2.0, 2.0),
+        DVec3::new(3.0, 0.0, 0.0),
+    );
+    assert!((along - 0.06).abs() < 0.006, "along the path: {along}");
+    let d = DVec3::new(5.0, -2.0, 0.0).normalize() * 3.0;
+    let at_gate = step_from(&mut env, DVec3::new(0.0, 2.0, 2.0), d);
+    assert!(
+        at_gate < 0.95 * along,
+        "straight at the gate {at_gate} vs along {along}"
+    );
+}
+
+#[test]
 fn perception_term_rewards_looking_at_the_gate() {
     let only_perception = RewardConfig {
         progress: 0.0,

@@ -29,17 +29,52 @@ pub fn time_optimal_of(track: &Track) -> Result<TimeOptimalRef> {
     if let Some(r) = read_time_optimal(track)? {
         return Ok(r);
     }
-    let path = result_path(track);
-    println!("{}: planning the minimum-time lap (no {path})", track.name);
-    let p = race_planner::plan(track, &QuadParams::default(), &PlannerConfig::default())?;
-    std::fs::create_dir_all("results")?;
-    std::fs::write(&path, serde_json::to_string(&p)?)?;
+    let p = plan_of(track)?;
     Ok(TimeOptimalRef {
         lap_time_s: p.lap_time_s,
         point_mass_bound_s: p.point_mass_bound_s,
         solver_status: p.solver_status,
         source: "planned".into(),
     })
+}
+
+/// The minimum-time plan of `track` for the default airframe: the one in
+/// [`result_path`] when it is there (and of this track and airframe), else
+/// planned now with the default settings and written there.
+pub fn plan_of(track: &Track) -> Result<TimeOptimalPlan> {
+    let path = result_path(track);
+    if let Ok(text) = std::fs::read_to_string(&path) {
+        let p: TimeOptimalPlan = serde_json::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("{path} is not a time-optimal plan: {e}"))?;
+        if p.track == track.name && p.airframe == QuadParams::default().name {
+            return Ok(p);
+        }
+    }
+    println!("{}: planning the minimum-time lap (no {path})", track.name);
+    let p = race_planner::plan(track, &QuadParams::default(), &PlannerConfig::default())?;
+    std::fs::create_dir_all("results")?;
+    std::fs::write(&path, serde_json::to_string(&p)?)?;
+    Ok(p)
+}
+
+/// The positions of a plan's lap, thinned to points at least `spacing_m`
+/// apart (the last one kept): a reference path for
+/// `race_env::ProgressMode::Reference`.
+pub fn reference_path(plan: &TimeOptimalPlan, spacing_m: f64) -> Vec<[f32; 3]> {
+    let mut out: Vec<[f64; 3]> = Vec::new();
+    for s in &plan.samples {
+        let far = out.last().is_none_or(|q| {
+            let d: f64 = (0..3).map(|k| (s.pos_m[k] - q[k]).powi(2)).sum();
+            d.sqrt() >= spacing_m
+        });
+        if far {
+            out.push(s.pos_m);
+        }
+    }
+    if let (Some(last), Some(s)) = (out.last_mut(), plan.samples.last()) {
+        *last = s.pos_m;
+    }
+    out.into_iter().map(|p| p.map(|v| v as f32)).collect()
 }
 
 /// Where the `time_optimal` example writes the plan of `track`:

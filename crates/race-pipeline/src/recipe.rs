@@ -136,6 +136,9 @@ pub enum Progress {
     CenterLine,
     /// Decrease of the distance to the target gate.
     GateDistance,
+    /// Arc length along the track's minimum-time lap (`race_planner`,
+    /// `results/time-optimal-<track>.json`, planned when missing).
+    Reference,
 }
 
 impl From<Progress> for race_env::ProgressMode {
@@ -143,6 +146,7 @@ impl From<Progress> for race_env::ProgressMode {
         match p {
             Progress::CenterLine => race_env::ProgressMode::CenterLine,
             Progress::GateDistance => race_env::ProgressMode::GateDistance,
+            Progress::Reference => race_env::ProgressMode::Reference,
         }
     }
 }

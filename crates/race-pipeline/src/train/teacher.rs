@@ -20,7 +20,7 @@ use race_env::{BaselinePolicy, EnvConfig, EvalConfig, EvalReport, RaceVecEnv, Tr
 use crate::card::{
     CardDetails, CardRecipe, ModelCard, ModelKind, Parents, Provenance, TeacherDetails,
 };
-use crate::recipe::TeacherRecipe;
+use crate::recipe::{Progress, TeacherRecipe};
 use crate::registry::Registry;
 
 /// Everything a teacher run is built from, derived from its recipe.
@@ -56,6 +56,10 @@ pub fn setup(recipe: &TeacherRecipe, registry: &Registry) -> Result<TeacherSetup
     env.miss_margin_m = 1000.0;
     env.reward.perception = recipe.perception_weight;
     env.reward.progress_mode = recipe.progress.into();
+    if recipe.progress == Progress::Reference {
+        let plan = crate::optimal::plan_of(&track)?;
+        env.reference_path_m = crate::optimal::reference_path(&plan, 0.2);
+    }
 
     let init = recipe.init.as_deref().map(|r| registry.resolve(r));
     let model_config = match &init {
@@ -91,6 +95,7 @@ pub fn setup(recipe: &TeacherRecipe, registry: &Registry) -> Result<TeacherSetup
     };
     let mut eval = EvalConfig::for_track(track.clone());
     eval.env.reward = env.reward;
+    eval.env.reference_path_m = env.reference_path_m.clone();
     eval.env.collision_margin_m = env.collision_margin_m;
     eval.seed = recipe.seed + 1000;
     eval.env.max_episode_s = recipe.time_limit.unwrap_or(track.eval_time_limit_s());
