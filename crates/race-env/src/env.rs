@@ -114,7 +114,8 @@ pub enum ProgressMode {
     GateDistance,
     /// Arc length along a reference path ([`EnvConfig::reference_path_m`],
     /// e.g. the minimum-time lap of `race-planner`), projected within the
-    /// stretch of the path between the previous gate and the target gate:
+    /// stretch of the path between the previous gate and the target gate,
+    /// minus the distance from the path:
     /// the racing line passes gates off-centre and at an angle, which the
     /// two modes above (aimed at gate centres) do not reward. The stretch
     /// from the last gate back to the first (a second lap) falls back to
@@ -721,7 +722,10 @@ impl Shared {
     }
 
     /// Arc length of the point of the reference path between points `i0`
-    /// and `i1` nearest `p`.
+    /// and `i1` nearest `p`, minus the distance to it: without the
+    /// distance, a point beside the stretch's end (past the gate, beside
+    /// it) projects onto the end and earns as much as passing the gate,
+    /// and PPO learns to hover there.
     fn reference_progress(&self, i0: usize, i1: usize, p: Vec3) -> f32 {
         let (pts, cum) = (&self.reference, &self.reference_s);
         let mut best = (f32::INFINITY, cum[i0]);
@@ -739,7 +743,7 @@ impl Shared {
                 best = (d2, cum[k] + t * (cum[k + 1] - cum[k]));
             }
         }
-        best.1
+        best.1 - best.0.sqrt()
     }
 
     fn body_pose(q: &QuadState) -> Pose {

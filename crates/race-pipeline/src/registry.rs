@@ -267,12 +267,12 @@ impl Registry {
 
     /// The weights file of `entry`.
     pub fn weights(&self, entry: &Entry) -> PathBuf {
-        self.root.join(&entry.weights)
+        normalize(&self.root.join(&entry.weights))
     }
 
     /// The recipe file of `entry`.
     pub fn recipe(&self, entry: &Entry) -> PathBuf {
-        self.root.join(&entry.recipe)
+        normalize(&self.root.join(&entry.recipe))
     }
 
     /// The default student of `track`, if one is shipped.
@@ -306,6 +306,22 @@ impl Registry {
             None => PathBuf::from(reference),
         }
     }
+}
+
+/// `path` with its `..` components folded into their parents (lexically;
+/// the index's own directory is canonical already).
+fn normalize(path: &Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for c in path.components() {
+        match c {
+            std::path::Component::ParentDir if out.file_name().is_some() => {
+                out.pop();
+            }
+            std::path::Component::CurDir => {}
+            other => out.push(other),
+        }
+    }
+    out
 }
 
 #[cfg(test)]
