@@ -39,13 +39,23 @@ pub fn time_optimal_of(track: &Track) -> Result<TimeOptimalRef> {
 }
 
 /// The minimum-time plan of `track` for the default airframe: the one in
-/// [`result_path`] when it is there (and of this track and airframe), else
-/// planned now with the default settings and written there.
+/// [`result_path`] (in the working directory, else in the repository) when
+/// it is there and of this track and airframe, else planned now with the
+/// default settings and written to the working directory's.
 pub fn plan_of(track: &Track) -> Result<TimeOptimalPlan> {
     let path = result_path(track);
-    if let Ok(text) = std::fs::read_to_string(&path) {
+    // The working directory's results, then the repository's (committed
+    // for the built-in tracks), so a run started elsewhere reads the same
+    // reference instead of planning anew.
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(&path);
+    for file in [std::path::PathBuf::from(&path), repo] {
+        let Ok(text) = std::fs::read_to_string(&file) else {
+            continue;
+        };
         let p: TimeOptimalPlan = serde_json::from_str(&text)
-            .map_err(|e| anyhow::anyhow!("{path} is not a time-optimal plan: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("{} is not a time-optimal plan: {e}", file.display()))?;
         if p.track == track.name && p.airframe == QuadParams::default().name {
             return Ok(p);
         }
