@@ -1,15 +1,14 @@
 //! Regenerate the paper's tables for our system.
 //!
-//! `cargo run --release --example reproduce [-- --quick] [--tracks circle,figure8,splits] [--student PATH] [--placements 8]`
+//! `cargo run --release --example reproduce [-- --quick] [--tracks circle,figure8,splits] [--student PATH] [--placements 8] [--table1-seeds 3]`
 //!
 //! Tables I–III and the drift figure from the shipped weights (each track's
 //! registered student, the teacher and encoder its model card names),
 //! under the evaluation protocol, by `race_pipeline::tables` (its docs say
 //! what every table holds): `results/tables.md`, `results/tables.json`
-//! (every cell with its 95 % Wilson interval) and `results/drift.png`.
-//! `--student PATH` (one track) evaluates that checkpoint instead and
-//! writes `results/tables-<name>.*`. The full run with `--placements 8`
-//! takes about 5 min here.
+//! (every cell pooled over its runs, with its 95 % Wilson interval) and
+//! `results/drift.png`. `--student PATH` (one track) evaluates that
+//! checkpoint instead and writes `results/tables-<name>.*`.
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
@@ -24,18 +23,21 @@ use race_pipeline::tables::{TablesConfig, run};
 /// Regenerate the paper's Tables I–III and drift figure.
 #[derive(Parser)]
 struct Cli {
-    /// 3 episodes per cell and fewer noise and drift levels.
+    /// 3 episodes per run, at most 2 runs per cell, fewer noise and drift levels.
     #[arg(long)]
     quick: bool,
     /// Tracks, comma-separated (built-in names or TOML files).
     #[arg(long, value_delimiter = ',', default_value = "circle,figure8,splits")]
     tracks: Vec<String>,
-    /// Seed of the start jitter and of the first distractor placement.
+    /// First env seed of every cell, and offset of the distractor placements.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Distractor placements per Table II distractor cell, pooled.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    /// Runs pooled per Table II and III cell (distractor placements, noise seeds).
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..))]
     placements: u64,
+    /// Start-jitter seeds pooled per Table I cell.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
+    table1_seeds: u64,
     /// A student checkpoint to evaluate instead of the shipped one (one track).
     #[arg(long)]
     student: Option<PathBuf>,
@@ -48,6 +50,7 @@ fn main() -> Result<()> {
         quick: cli.quick,
         seed: cli.seed,
         placements: cli.placements,
+        table1_seeds: cli.table1_seeds,
         student: cli.student,
     };
     run(&cfg, &Registry::shipped()?)?;

@@ -365,10 +365,56 @@ pub struct DetectionMetrics {
     pub corner_error_px: f64,
 }
 
+/// The larger side (px) of the bounding box of `points`.
+fn span_px(points: impl Iterator<Item = [f32; 2]>) -> f32 {
+    let (lo, hi) = points.fold(
+        ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]),
+        |(lo, hi), p| {
+            (
+                [lo[0].min(p[0]), lo[1].min(p[1])],
+                [hi[0].max(p[0]), hi[1].max(p[1])],
+            )
+        },
+    );
+    (hi[0] - lo[0]).max(hi[1] - lo[1])
+}
+
+/// The size of a gate in the image (px): the larger side of its opening's
+/// bounding box when all four opening corners are in front of the camera,
+/// else the larger side of the frame's clipped box.
+pub fn gate_size_px(t: &GateTruth) -> f32 {
+    if t.corners_in_front {
+        span_px(t.corners_px.iter().map(|c| [c.x, c.y]))
+    } else {
+        let [x0, y0, x1, y1] = t.bbox_px;
+        (x1 - x0).max(y1 - y0)
+    }
+}
+
+/// The size of a detection (px): the larger side of its corners' bounding
+/// box, the measure [`gate_size_px`] takes of the truth (of its box when the
+/// corners coincide).
+fn detection_size_px(d: &Detection) -> f32 {
+    let span = span_px(d.corners_px.iter().copied());
+    if span > 0.0 {
+        span
+    } else {
+        let [x0, y0, x1, y1] = d.bbox_px;
+        (x1 - x0).max(y1 - y0)
+    }
+}
+
 /// Accumulates detections against ground truth, image by image.
+///
+/// With a size range ([`MetricsAccumulator::for_sizes`]) it scores only
+/// gates of that size, as COCO's AP by object size does: a positive gate
+/// outside the range counts as ignored, and an unmatched detection whose
+/// size is outside the range is not a false positive.
 #[derive(Clone, Debug, Default)]
 pub struct MetricsAccumulator {
     det: DetectionConfig,
+    /// Sizes scored (px, [`gate_size_px`]): `[min, max)`; `None`: all.
+    sizes: Option<(f32, f32)>,
     /// (score, true positive) of every detection that is not ignored.
     scored: Vec<(f32, bool)>,
     gates: usize,
@@ -388,11 +434,32 @@ impl MetricsAccumulator {
         }
     }
 
+    /// An empty accumulator scoring only gates whose size
+    /// ([`gate_size_px`]) is in `[min_px, max_px)`.
+    pub fn for_sizes(det: DetectionConfig, min_px: f32, max_px: f32) -> Self {
+        Self {
+            det,
+            sizes: Some((min_px, max_px)),
+            ..Default::default()
+        }
+    }
+
+    fn in_range(&self, size_px: f32) -> bool {
+        self.sizes
+            .is_none_or(|(lo, hi)| size_px >= lo && size_px < hi)
+    }
+
     /// Adds one image: its detections (any score, after NMS) and its ground
     /// truth.
     pub fn add(&mut self, dets: &[Detection], truth: &[GateTruth]) {
         self.images += 1;
-        let roles: Vec<GateRole> = truth.iter().map(|t| self.det.role(t)).collect();
+        let roles: Vec<GateRole> = truth
+            .iter()
+            .map(|t| match self.det.role(t) {
+                GateRole::Positive if !self.in_range(gate_size_px(t)) => GateRole::Ignored,
+                r => r,
+            })
+            .collect();
         self.gates += roles.iter().filter(|r| **r == GateRole::Positive).count();
         let mut matched = vec![false; truth.len()];
         let mut sorted: Vec<&Detection> = dets.iter().collect();
@@ -432,8 +499,10 @@ impl MetricsAccumulator {
                 .iter()
                 .zip(&roles)
                 .any(|(t, r)| *r == GateRole::Ignored && iou(&d.bbox_px, &t.bbox_px) >= 0.5)
+                || !self.in_range(detection_size_px(d))
             {
-                // Detecting an ignored gate is neither right nor wrong.
+                // Detecting an ignored gate is neither right nor wrong, nor
+                // is a detection of a size not scored.
             } else {
                 self.scored.push((d.score, false));
                 if above {

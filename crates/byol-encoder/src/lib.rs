@@ -15,7 +15,7 @@ pub use byol::{Mlp, byol_loss, ema_tau, ema_update};
 pub use dataset::{Dataset, DatasetManifest, ShardLabels, ShardWriter};
 pub use detect::{
     Detection, DetectionConfig, DetectionLoss, DetectionMetrics, GateRole, MetricsAccumulator,
-    Targets, decode, detection_loss, iou,
+    Targets, decode, detection_loss, gate_size_px, iou,
 };
 pub use encoder::{
     Encoder, EncoderConfig, GateEncoder, HEAD_CHANNELS, HeadOutputs, LEVELS, STRIDES,

@@ -129,3 +129,51 @@ fn precision_recall_and_ignored_gates_by_hand() {
     // Ranked: hit (P 1, R 0.5), then the false positive: AP = 0.5.
     assert!((m.ap50 - 0.5).abs() < 1e-9, "{m:?}");
 }
+
+/// AP by gate size, as COCO's: a gate outside the range is ignored, and so
+/// is an unmatched detection of a size outside it.
+#[test]
+fn size_ranges_score_only_gates_of_that_size() {
+    let det = DetectionConfig::default();
+    let small = gate(10.0, 10.0, 16.0, 16.0);
+    // Openings 4.2 px and 28 px across (the frame is 15 % on each side).
+    let large = gate(40.0, 40.0, 80.0, 80.0);
+    assert!((byol_encoder::gate_size_px(&large) - 28.0).abs() < 1e-4);
+    assert!((byol_encoder::gate_size_px(&small) - 4.2).abs() < 1e-4);
+    let on_large = byol_encoder::Detection {
+        score: 0.9,
+        bbox_px: [40.0, 40.0, 80.0, 81.0],
+        corners_px: [[0.0; 2]; 4],
+    };
+    let small_fp = byol_encoder::Detection {
+        score: 0.95,
+        bbox_px: [80.0, 0.0, 85.0, 5.0],
+        corners_px: [[0.0; 2]; 4],
+    };
+    let large_fp = byol_encoder::Detection {
+        score: 0.8,
+        bbox_px: [0.0, 60.0, 30.0, 90.0],
+        corners_px: [[0.0; 2]; 4],
+    };
+    let dets = [on_large, small_fp, large_fp];
+    let truth = [small, large];
+    // All sizes: two gates, one found, two false positives above it or not.
+    let mut all = MetricsAccumulator::new(det);
+    all.add(&dets, &truth);
+    assert_eq!(all.finish().gates, 2);
+    // Large only: the small gate and the small false positive do not count.
+    let mut big = MetricsAccumulator::for_sizes(det, 24.0, f32::INFINITY);
+    big.add(&dets, &truth);
+    let m = big.finish();
+    assert_eq!(m.gates, 1);
+    assert!((m.recall - 1.0).abs() < 1e-9, "{m:?}");
+    assert!((m.precision - 0.5).abs() < 1e-9, "{m:?}");
+    assert!((m.ap50 - 1.0).abs() < 1e-9, "{m:?}");
+    // Small only: the one small gate missed, the small false positive counts.
+    let mut little = MetricsAccumulator::for_sizes(det, 0.0, 8.0);
+    little.add(&dets, &truth);
+    let m = little.finish();
+    assert_eq!(m.gates, 1);
+    assert_eq!(m.ap50, 0.0);
+    assert!((m.precision - 0.0).abs() < 1e-9, "{m:?}");
+}

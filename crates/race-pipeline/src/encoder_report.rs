@@ -11,7 +11,10 @@
 //! −0.5 and +0.5; 10 and 60 blue boxes; 10 and 60 random objects (none of
 //! which the encoder saw in training). It writes `results/encoder.json`:
 //!
-//! - detection AP50, precision and recall per condition (all tracks);
+//! - detection AP50, precision and recall per condition (all tracks), and
+//!   AP50 by gate size as COCO reports it ([`SIZE_BANDS`]: a gate of
+//!   another size, and an unmatched detection of another size, is ignored),
+//!   so the many tiny far gates do not hide how the near ones are detected;
 //! - embedding alignment along the lap: mean cosine similarity between the
 //!   clean frame's embedding and the disturbed one's, per disturbance;
 //!   beside it the similarity between embeddings of *different* poses
@@ -53,6 +56,15 @@ struct Condition {
     blue_boxes: usize,
     objects: usize,
 }
+
+/// Gate-size bands of the AP by size: name and `[min, max)` of the
+/// opening's larger side in the image (px, `byol_encoder::gate_size_px`).
+pub const SIZE_BANDS: [(&str, f32, f32); 4] = [
+    ("small (< 8 px)", 0.0, 8.0),
+    ("medium (8–24 px)", 8.0, 24.0),
+    ("large (≥ 24 px)", 24.0, f32::INFINITY),
+    ("≥ 8 px", 8.0, f32::INFINITY),
+];
 
 const CONDITIONS: [Condition; 9] = [
     Condition {
@@ -135,6 +147,9 @@ struct EncoderResult {
     detection: BTreeMap<String, DetectionMetrics>,
     /// Detection metrics per track and condition.
     detection_per_track: BTreeMap<String, BTreeMap<String, DetectionMetrics>>,
+    /// Detection metrics per condition and gate size ([`SIZE_BANDS`], all
+    /// tracks together), as COCO's AP by object size.
+    detection_by_size: BTreeMap<String, BTreeMap<String, DetectionMetrics>>,
     /// Mean cos(clean, disturbed) along the lap, per disturbance (mean over tracks).
     alignment: BTreeMap<String, f64>,
     /// Per track.
@@ -378,6 +393,21 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                 .collect()
         })
         .collect();
+    // [encoder][condition][size band]
+    let mut size_acc: Vec<Vec<Vec<MetricsAccumulator>>> = encoders
+        .iter()
+        .map(|_| {
+            CONDITIONS
+                .iter()
+                .map(|_| {
+                    SIZE_BANDS
+                        .iter()
+                        .map(|&(_, lo, hi)| MetricsAccumulator::for_sizes(det, lo, hi))
+                        .collect()
+                })
+                .collect()
+        })
+        .collect();
     let mut results: Vec<EncoderResult> = encoders
         .iter()
         .map(|(_, p, _)| EncoderResult {
@@ -447,6 +477,9 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                     let dets = decode(&enc.heads(&chunk)?, 0.01, &det)?;
                     for (k, dd) in dets.iter().enumerate() {
                         acc[ei][ci].add(dd, &truth[start + k]);
+                        for band in &mut size_acc[ei][ci] {
+                            band.add(dd, &truth[start + k]);
+                        }
                         track_acc.add(dd, &truth[start + k]);
                     }
                 }
@@ -563,6 +596,14 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
     for (ei, r) in results.iter_mut().enumerate() {
         for (ci, c) in CONDITIONS.iter().enumerate() {
             r.detection.insert(c.name.to_string(), acc[ei][ci].finish());
+            r.detection_by_size.insert(
+                c.name.to_string(),
+                SIZE_BANDS
+                    .iter()
+                    .zip(&size_acc[ei][ci])
+                    .map(|((band, _, _), a)| (band.to_string(), a.finish()))
+                    .collect(),
+            );
         }
         for (k, v) in &align_acc[ei] {
             r.alignment.insert(k.clone(), mean(v));
@@ -596,6 +637,24 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
             })
             .collect();
         println!("| {} | {} |", c.name, cells.join(" | "));
+    }
+    for (e, r) in encoders.iter().zip(&results) {
+        println!(
+            "\n| {}: AP50 by gate size (gates) | {} |",
+            e.0,
+            SIZE_BANDS.map(|b| b.0).join(" | ")
+        );
+        println!("|---|{}", "---|".repeat(SIZE_BANDS.len()));
+        for c in &CONDITIONS {
+            let cells: Vec<String> = SIZE_BANDS
+                .iter()
+                .map(|(b, _, _)| {
+                    let m = &r.detection_by_size[c.name][*b];
+                    format!("{:.3} ({})", m.ap50, m.gates)
+                })
+                .collect();
+            println!("| {} | {} |", c.name, cells.join(" | "));
+        }
     }
     println!(
         "\n| embedding cos(clean, ·) | {} |",

@@ -2,47 +2,47 @@
 //!
 //! With the shipped weights (each track's registered student, the teacher
 //! and encoder its model card names) it runs the evaluation protocol (10
-//! episodes, ±0.1 m start jitter; `--quick`: 3 episodes, fewer levels) and
-//! writes `results/tables.md`, `results/tables.json` and
-//! `results/drift.png`:
+//! episodes, ±0.1 m start jitter) and writes `results/tables.md`,
+//! `results/tables.json` and `results/drift.png`:
 //!
-//! - Table I: teacher and student lap time (mean ± std) and success rate;
+//! - Table I: teacher and student lap time (mean ± std over the successful
+//!   laps) and success rate, and their ratios to the track's minimum-time
+//!   lap, with the closest gate pass and the gate-in-view fraction;
 //! - Table II: the student under brightness 0.5 and 0.8, hue −0.5 and +0.5,
 //!   10 and 60 blue boxes, 10 and 60 random objects;
 //! - Table III: the student's success rate with Gaussian noise of std 0.04,
 //!   0.12, 0.20 and 0.28 on each component of its state;
 //! - the drift figure: teacher and student success rate against position
-//!   drift (the student does not observe position).
+//!   drift (the student does not observe position; one run per level).
 //!
-//! Each track's row is followed by the paper's for comparison (its Tables
-//! I–III, Flightmare). A track without a shipped student gets "no student"
-//! cells; nothing of ours is filled in by hand. The embedding-alignment figure comes from
-//! `encoder_report`. The full run renders every step of every episode of
-//! the student (about 10 × 20 evaluations per track): 95 s here for the
-//! three tracks with the shipped students on the idle machine (245 s with
-//! `--placements 8`; 163 s and 210 s with earlier students: how long
-//! depends on how long they survive the disturbed episodes); 42–185 s for
-//! one track with `--student`. The
-//! tables' header names each student, its teacher (the one its manifest
-//! names, which Table I and the drift figure fly) and what of the tested
-//! disturbances it saw in training, and Table I is followed by the
-//! closest gate passes.
+//! Every cell is pooled over several runs of 10 episodes —
+//! [`TablesConfig::table1_seeds`] start-jitter seeds for Table I,
+//! [`TablesConfig::placements`] runs for each cell of Tables II and III,
+//! each with its own start-jitter and noise seeds and, in a distractor cell,
+//! its own placement of the distractors — and reported as the pooled
+//! success rate with its 95 % Wilson interval and the worst run. No seed is
+//! one model selection used: the runs' env seeds stay below
+//! [`SELECTION_SEEDS`], and the distractor placements start at
+//! [`HELD_OUT_PLACEMENTS`]. Each cell is marked against the paper's value
+//! (its Tables I–III, Flightmare, ten episodes): the target is 0.95 where
+//! the paper reports 1.0, the paper's value elsewhere. A track without a
+//! shipped student gets "no student" cells; nothing of ours is filled in by
+//! hand. The tables' header names each student, its teacher (the one its
+//! card names, which Table I and the drift figure fly) and what of the
+//! tested disturbances it saw in training. `--quick`: 3 episodes per run,
+//! at most 2 runs per cell, one Table I seed, fewer noise and drift levels.
+//!
+//! `results/tables.json` holds, per track, every cell under `cells`
+//! (`table1/teacher`, `table2/60 blue boxes`, `table3/0.20`, …) with
+//! `success_rate`, `ci95_low`, `ci95_high`, `placements` (runs), `episodes`,
+//! `worst_placement`, each run's rate, the lap time over successful laps,
+//! the paper's value and whether the cell meets it.
 //!
 //! `--student PATH` (with a single `--tracks` entry) evaluates that
 //! checkpoint in place of the shipped student and writes
 //! `results/tables-<checkpoint name>.md|json` and its drift PNG instead,
-//! leaving the shipped tables alone.
-//!
-//! Table II places its distractors once (seed `--seed`, 0). With
-//! `--placements N` (N > 1) each distractor cell is also flown at the
-//! placements `seed..seed + N` and a further table gives the success rate
-//! pooled over them, with its 95 % Wilson interval and the worst and best
-//! placement: with 60 blue boxes the rate depends strongly on where they
-//! land. Each placement costs another four evaluations per track.
-//! `results/tables.json` holds, per track, every cell of Tables I–III
-//! under `cells` (`table1/teacher`, `table2/60 blue boxes`, `table3/0.20`,
-//! …) with `success_rate`, `ci95_low`, `ci95_high`, `placements`,
-//! `episodes`, the worst placement and the lap time over successful laps.
+//! leaving the shipped tables alone. The embedding-alignment figure comes
+//! from `encoder_report`.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -70,40 +70,59 @@ struct TrackResults {
     student_training: Option<String>,
     /// The teacher checkpoint evaluated (the student's own, from its manifest).
     teacher_path: Option<String>,
-    teacher: Option<EvalReport>,
-    student: Option<EvalReport>,
-    disturbances: BTreeMap<String, EvalReport>,
-    state_noise: BTreeMap<String, EvalReport>,
-    drift_teacher: Vec<(f32, f64)>,
-    drift_student: Vec<(f32, f64)>,
-    /// Per distractor cell, the success rate at each placement
-    /// (`--placements`; empty with one).
-    placements: BTreeMap<String, Vec<(u64, f64)>>,
     /// Every cell of Tables I–III (`table1/teacher`, `table1/student`,
     /// `table2/<disturbance>`, `table3/<noise std>`): success rate pooled
-    /// over its placements with the 95 % Wilson interval.
+    /// over its runs with the 95 % Wilson interval.
     cells: BTreeMap<String, Cell>,
+    drift_teacher: Vec<(f32, f64)>,
+    drift_student: Vec<(f32, f64)>,
     /// The minimum-time lap of the track (`race_planner`), Table I's first row.
     time_optimal: Option<TimeOptimalRef>,
 }
 
-/// One table cell pooled over its placements (distractor seeds).
+/// One table cell pooled over its runs: run `k` flies the protocol's
+/// episodes from env seeds `seed + k · episodes` on and, in a distractor
+/// cell, places the distractors with seed `HELD_OUT_PLACEMENTS + seed + k`.
 #[derive(Serialize)]
 struct Cell {
     success_rate: f64,
     ci95_low: f64,
     ci95_high: f64,
+    /// Runs pooled (distractor placements, noise or start-jitter seeds).
     placements: usize,
     episodes: usize,
-    /// The lowest success rate of one placement.
+    /// The lowest success rate of one run.
     worst_placement: f64,
-    /// Over the successful laps of all placements (s).
+    /// Each run's success rate, in run order.
+    runs: Vec<f64>,
+    /// Over the successful laps of all runs (s).
     lap_time_mean_s: Option<f64>,
     lap_time_std_s: Option<f64>,
+    /// The closest gate pass over all runs (m to spare between the drone and
+    /// the opening's edge).
+    min_gate_clearance_m: Option<f64>,
+    /// The episodes' closest passes, averaged over the runs (m).
+    mean_min_gate_clearance_m: Option<f64>,
+    /// Fraction of steps with the target gate's centre in the image, mean
+    /// over the runs.
+    gate_in_view_fraction: f64,
+    /// The paper's value of this cell (Flightmare, ten episodes), if any.
+    paper: Option<f64>,
+    /// Whether the cell meets the target against the paper: at least 0.95
+    /// where the paper reports 1.0, at least the paper's value elsewhere.
+    meets_paper: Option<bool>,
+}
+
+/// Mean of `xs` (`None` when empty).
+fn mean(xs: impl IntoIterator<Item = f64>) -> Option<f64> {
+    let (n, sum) = xs
+        .into_iter()
+        .fold((0usize, 0.0), |(n, s), x| (n + 1, s + x));
+    (n > 0).then(|| sum / n as f64)
 }
 
 impl Cell {
-    fn pooled(reports: &[&EvalReport]) -> Self {
+    fn pooled(reports: &[EvalReport], paper: Option<f64>) -> Self {
         let episodes: usize = reports.iter().map(|r| r.episodes).sum();
         let successes: usize = reports.iter().map(|r| r.successes).sum();
         let (ci95_low, ci95_high) = race_env::wilson_interval(successes, episodes, 1.96);
@@ -111,12 +130,13 @@ impl Cell {
             .iter()
             .flat_map(|r| r.lap_times_s.iter().copied())
             .collect();
-        let mean = (!laps.is_empty()).then(|| laps.iter().sum::<f64>() / laps.len() as f64);
-        let std = mean.map(|m| {
+        let lap_mean = mean(laps.iter().copied());
+        let lap_std = lap_mean.map(|m| {
             (laps.iter().map(|t| (t - m) * (t - m)).sum::<f64>() / laps.len() as f64).sqrt()
         });
+        let success_rate = successes as f64 / episodes.max(1) as f64;
         Self {
-            success_rate: successes as f64 / episodes.max(1) as f64,
+            success_rate,
             ci95_low,
             ci95_high,
             placements: reports.len(),
@@ -125,17 +145,93 @@ impl Cell {
                 .iter()
                 .map(|r| r.success_rate)
                 .fold(f64::INFINITY, f64::min),
-            lap_time_mean_s: mean,
-            lap_time_std_s: std,
+            runs: reports.iter().map(|r| r.success_rate).collect(),
+            lap_time_mean_s: lap_mean,
+            lap_time_std_s: lap_std,
+            min_gate_clearance_m: reports
+                .iter()
+                .filter_map(|r| r.min_gate_clearance_m)
+                .reduce(f64::min),
+            mean_min_gate_clearance_m: mean(
+                reports.iter().filter_map(|r| r.mean_min_gate_clearance_m),
+            ),
+            gate_in_view_fraction: mean(reports.iter().map(|r| r.gate_in_view_fraction))
+                .unwrap_or(0.0),
+            paper,
+            meets_paper: paper.map(|p| success_rate >= if p >= 1.0 { 0.95 } else { p }),
         }
     }
 
-    /// `0.75 [0.65, 0.83]`.
+    /// `12.34 ± 0.05` over the successful laps, `–` without any.
+    fn lap(&self) -> String {
+        self.lap_time_mean_s.map_or("–".into(), |l| {
+            format!("{l:.2} ± {:.2}", self.lap_time_std_s.unwrap_or(0.0))
+        })
+    }
+
+    /// `0.75 [0.65, 0.83] (0.4)`: pooled rate, Wilson interval, worst run;
+    /// `✗` when it misses the paper's target.
     fn markdown(&self) -> String {
         format!(
-            "{:.2} [{:.2}, {:.2}]",
-            self.success_rate, self.ci95_low, self.ci95_high
+            "{:.2} [{:.2}, {:.2}] ({:.1}){}",
+            self.success_rate,
+            self.ci95_low,
+            self.ci95_high,
+            self.worst_placement,
+            if self.meets_paper == Some(false) {
+                " ✗"
+            } else {
+                ""
+            }
         )
+    }
+}
+
+/// The first distractor placement seed of the tables: held out from model
+/// selection, whose probes place their distractors with seeds 7 and
+/// 100–199 (`train::student::probe_configs`).
+pub const HELD_OUT_PLACEMENTS: u64 = 10_000;
+
+/// The first env seed a training run's per-round evaluation uses (seed
+/// `recipe seed + 1000`, env `i` seeded `+ i`); the tables stay below it.
+pub const SELECTION_SEEDS: u64 = 1000;
+
+/// The distractor seed of placement `k` of a run seeded `seed`.
+fn placement_seed(seed: u64, k: u64) -> u64 {
+    HELD_OUT_PLACEMENTS + seed + k
+}
+
+/// Flies `policy` under `base` `n` times: run `k` with env seeds from
+/// `base.seed + k · episodes` (each episode's start jitter and noise its own,
+/// no seed shared between runs), `set(config, k)` applied before it.
+fn fly(
+    policy: &mut dyn Policy,
+    base: &EvalConfig,
+    mut renderer: Option<&mut Renderer>,
+    n: u64,
+    set: impl Fn(&mut EvalConfig, u64),
+) -> Result<Vec<EvalReport>> {
+    (0..n)
+        .map(|k| {
+            let mut c = base.clone();
+            c.seed = base.seed + k * base.episodes as u64;
+            set(&mut c, k);
+            Ok(evaluate_with_renderer(policy, &c, renderer.as_deref_mut())?)
+        })
+        .collect()
+}
+
+impl TrackResults {
+    /// Records the runs of one cell, pooled, with the paper's value.
+    fn record(&mut self, key: &str, reports: &[EvalReport], paper: Option<f64>) {
+        self.cells.insert(key.into(), Cell::pooled(reports, paper));
+    }
+
+    /// The markdown of cell `key` (`no student` when it was not flown).
+    fn md(&self, key: &str) -> String {
+        self.cells
+            .get(key)
+            .map_or("no student".into(), Cell::markdown)
     }
 }
 
@@ -186,10 +282,6 @@ fn paper_table1(track: &str) -> Option<(&'static str, &'static str)> {
     }
 }
 
-fn cell(r: &EvalReport) -> String {
-    format!("{:.1}", r.successes as f64 / r.episodes as f64)
-}
-
 /// A markdown table's header: a `track` column, then `columns`.
 fn table_header(md: &mut String, columns: impl IntoIterator<Item = String>) -> std::fmt::Result {
     write!(md, "| track |")?;
@@ -201,23 +293,20 @@ fn table_header(md: &mut String, columns: impl IntoIterator<Item = String>) -> s
     writeln!(md, "\n|---|{}", "---|".repeat(n))
 }
 
-fn lap(r: &EvalReport) -> String {
-    r.lap_time_mean_s.map_or("–".into(), |l| {
-        format!("{l:.2} ± {:.2}", r.lap_time_std_s.unwrap_or(0.0))
-    })
-}
-
 /// What [`run`] evaluates.
 #[derive(Clone, Debug)]
 pub struct TablesConfig {
     /// Tracks (built-in names or TOML files).
     pub tracks: Vec<String>,
-    /// 3 episodes per cell and fewer levels.
+    /// 3 episodes per run, at most 2 runs per cell and fewer levels.
     pub quick: bool,
-    /// Seed of the start jitter and the first distractor placement.
+    /// First env seed of every cell, and offset of its distractor placements.
     pub seed: u64,
-    /// Distractor placements per Table II distractor cell (≥ 1).
+    /// Runs pooled per Table II and III cell (≥ 1; `quick`: at most 2):
+    /// distractor placements, noise and start-jitter seeds.
     pub placements: u64,
+    /// Start-jitter seeds pooled per Table I cell (≥ 1; `quick`: 1).
+    pub table1_seeds: u64,
     /// A student checkpoint to evaluate in place of the shipped one (one track only).
     pub student: Option<PathBuf>,
 }
@@ -226,9 +315,23 @@ pub struct TablesConfig {
 /// `results/tables.json` and `results/drift.png` (with `student`, the
 /// files are named after that checkpoint). Returns the markdown.
 pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
-    let (quick, seed, placements) = (cfg.quick, cfg.seed, cfg.placements);
-    anyhow::ensure!(placements >= 1, "placements must be at least 1, got 0");
-    let episodes = if quick { 3 } else { 10 };
+    let (quick, seed) = (cfg.quick, cfg.seed);
+    anyhow::ensure!(cfg.placements >= 1, "placements must be at least 1, got 0");
+    anyhow::ensure!(
+        cfg.table1_seeds >= 1,
+        "table1_seeds must be at least 1, got 0"
+    );
+    let (episodes, placements, table1_seeds) = if quick {
+        (3, cfg.placements.min(2), 1)
+    } else {
+        (10, cfg.placements, cfg.table1_seeds)
+    };
+    let last_seed = seed + placements.max(table1_seeds) * episodes as u64;
+    anyhow::ensure!(
+        last_seed <= SELECTION_SEEDS,
+        "seed {seed} with {placements} runs of {episodes} episodes reaches env seed {last_seed}: \
+         seeds from {SELECTION_SEEDS} on are the training runs' selection seeds"
+    );
     let tracks = &cfg.tracks;
     // Every track loads before any work starts.
     for name in tracks {
@@ -249,75 +352,31 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
         format!("results/tables{suffix}"),
         format!("results/drift{suffix}.png"),
     );
-    let disturbances: Vec<(&str, RenderSettings, DistractorConfig)> = vec![
-        (
-            "brightness 0.5",
-            RenderSettings {
-                brightness: 0.5,
-                hue_shift: 0.0,
-            },
-            DistractorConfig::default(),
-        ),
-        (
-            "brightness 0.8",
-            RenderSettings {
-                brightness: 0.8,
-                hue_shift: 0.0,
-            },
-            DistractorConfig::default(),
-        ),
-        (
-            "hue -0.5",
-            RenderSettings {
-                brightness: 1.0,
-                hue_shift: -0.5,
-            },
-            DistractorConfig::default(),
-        ),
-        (
-            "hue +0.5",
-            RenderSettings {
-                brightness: 1.0,
-                hue_shift: 0.5,
-            },
-            DistractorConfig::default(),
-        ),
-        (
-            "10 blue boxes",
-            RenderSettings::default(),
-            DistractorConfig {
-                blue_boxes: 10,
-                random_objects: 0,
-                seed,
-            },
-        ),
-        (
-            "60 blue boxes",
-            RenderSettings::default(),
-            DistractorConfig {
-                blue_boxes: 60,
-                random_objects: 0,
-                seed,
-            },
-        ),
-        (
-            "10 random objects",
-            RenderSettings::default(),
-            DistractorConfig {
-                blue_boxes: 0,
-                random_objects: 10,
-                seed,
-            },
-        ),
-        (
-            "60 random objects",
-            RenderSettings::default(),
-            DistractorConfig {
-                blue_boxes: 0,
-                random_objects: 60,
-                seed,
-            },
-        ),
+    let light = |brightness, hue_shift| {
+        let render = RenderSettings {
+            brightness,
+            hue_shift,
+        };
+        (render, DistractorConfig::default())
+    };
+    let scene = |blue_boxes, random_objects| {
+        let d = DistractorConfig {
+            blue_boxes,
+            random_objects,
+            seed: 0,
+        };
+        (RenderSettings::default(), d)
+    };
+    // In the order of the paper's Table II (`paper_table2`).
+    let disturbances: Vec<(&str, (RenderSettings, DistractorConfig))> = vec![
+        ("brightness 0.5", light(0.5, 0.0)),
+        ("brightness 0.8", light(0.8, 0.0)),
+        ("hue -0.5", light(1.0, -0.5)),
+        ("hue +0.5", light(1.0, 0.5)),
+        ("10 blue boxes", scene(10, 0)),
+        ("60 blue boxes", scene(60, 0)),
+        ("10 random objects", scene(0, 10)),
+        ("60 random objects", scene(0, 60)),
     ];
     let noise: Vec<f32> = if quick {
         vec![0.04, 0.28]
@@ -372,61 +431,51 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
             },
         };
         res.teacher_path = tpath.map(|p| p.display().to_string());
+        let paper1 = paper_table1(&track.name).map(|_| 1.0);
         if let Some(t) = teacher.as_mut() {
-            let r = evaluate_with_renderer(t, &base, None)?;
-            res.cells
-                .insert("table1/teacher".into(), Cell::pooled(&[&r]));
-            res.teacher = Some(r);
+            let reports = fly(t, &base, None, table1_seeds, |_, _| {})?;
+            res.record("table1/teacher", &reports, paper1);
             for &d in &drift {
                 let mut c = base.clone();
                 c.env.disturbances.position_drift_m_s = d;
                 let r = evaluate_with_renderer(t, &c, None)?;
-                res.drift_teacher
-                    .push((d, r.successes as f64 / r.episodes as f64));
+                res.drift_teacher.push((d, r.success_rate));
             }
         }
         if let Some(s) = student.as_mut() {
             let p: &mut dyn Policy = s;
-            let r = evaluate_with_renderer(p, &base, Some(&mut renderer))?;
-            res.cells
-                .insert("table1/student".into(), Cell::pooled(&[&r]));
-            res.student = Some(r);
-            for (label, render, distractors) in &disturbances {
+            let r = &mut renderer;
+            let reports = fly(p, &base, Some(&mut *r), table1_seeds, |_, _| {})?;
+            res.record("table1/student", &reports, paper1);
+            let paper2 = paper_table2(&track.name);
+            for (i, (label, (render, distractors))) in disturbances.iter().enumerate() {
                 let mut c = base.clone();
                 c.render = *render;
-                c.distractors = *distractors;
-                let r = evaluate_with_renderer(p, &c, Some(&mut renderer))?;
-                let has_distractors = distractors.blue_boxes + distractors.random_objects > 0;
-                let mut more = Vec::new();
-                if has_distractors && placements > 1 {
-                    let mut rates = vec![(seed, r.success_rate)];
-                    for k in seed + 1..seed + placements {
-                        c.distractors.seed = k;
-                        let rk = evaluate_with_renderer(p, &c, Some(&mut renderer))?;
-                        rates.push((k, rk.success_rate));
-                        more.push(rk);
+                let reports = fly(p, &c, Some(&mut *r), placements, |c, k| {
+                    if distractors.blue_boxes + distractors.random_objects > 0 {
+                        c.distractors = DistractorConfig {
+                            seed: placement_seed(seed, k),
+                            ..*distractors
+                        };
                     }
-                    res.placements.insert(label.to_string(), rates);
-                }
-                let all: Vec<&EvalReport> = std::iter::once(&r).chain(more.iter()).collect();
-                res.cells
-                    .insert(format!("table2/{label}"), Cell::pooled(&all));
-                res.disturbances.insert(label.to_string(), r);
+                })?;
+                res.record(&format!("table2/{label}"), &reports, paper2.map(|v| v[i]));
             }
             for &sd in &noise {
                 let mut c = base.clone();
                 c.env.disturbances.state_noise_std = sd;
-                let r = evaluate_with_renderer(p, &c, Some(&mut renderer))?;
-                res.cells
-                    .insert(format!("table3/{sd:.2}"), Cell::pooled(&[&r]));
-                res.state_noise.insert(format!("{sd:.2}"), r);
+                let reports = fly(p, &c, Some(&mut *r), placements, |_, _| {})?;
+                res.record(
+                    &format!("table3/{sd:.2}"),
+                    &reports,
+                    paper_table3(&track.name, sd),
+                );
             }
             for &d in &drift {
                 let mut c = base.clone();
                 c.env.disturbances.position_drift_m_s = d;
-                let r = evaluate_with_renderer(p, &c, Some(&mut renderer))?;
-                res.drift_student
-                    .push((d, r.successes as f64 / r.episodes as f64));
+                let rep = evaluate_with_renderer(p, &c, Some(&mut *r))?;
+                res.drift_student.push((d, rep.success_rate));
             }
         }
         println!("{name}: done ({:.0} s)", t0.elapsed().as_secs_f64());
@@ -437,8 +486,7 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
     let mut md = String::new();
     writeln!(
         md,
-        "# Reproduced tables ({} episodes per cell{})\n",
-        episodes,
+        "# Reproduced tables ({episodes} episodes per run; Table I pooled over {table1_seeds} start-jitter seeds, Tables II and III over {placements} runs{})\n",
         if quick { ", --quick" } else { "" }
     )?;
     writeln!(
@@ -450,8 +498,10 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
     )?;
     writeln!(
         md,
-        "Students (the paper's disturbances are not experienced during training):\n"
+        "Each cell: success rate pooled over its runs [95 % Wilson interval] (worst run); ✗: below the paper's target (0.95 where the paper reports 1.0, the paper's value elsewhere). Run k flies env seeds {seed} + k · {episodes} on; a distractor cell places its distractors with seed {} + k, never a seed model selection used (its probes: 7 and 100–199; its evaluations: env seeds from {SELECTION_SEEDS}).\n",
+        HELD_OUT_PLACEMENTS + seed
     )?;
+    writeln!(md, "Students and what they saw in training:\n")?;
     for (name, r) in &all {
         if let (Some(p), Some(t)) = (&r.student_path, &r.student_training) {
             let teacher = r.teacher_path.as_deref().unwrap_or("none");
@@ -464,13 +514,12 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
         "## Table I: lap time (s) and success rate, and the ratio of the lap to the minimum-time lap\n\n| track | teacher lap | teacher success | student lap | student success | teacher / min | student / min |\n|---|---|---|---|---|---|---|"
     )?;
     for (name, r) in &all {
-        let t = r.teacher.as_ref();
-        let s = r.student.as_ref();
-        let ratio =
-            |e: Option<&EvalReport>| match (e.and_then(|e| e.lap_time_mean_s), &r.time_optimal) {
-                (Some(l), Some(o)) => format!("{:.2}", l / o.lap_time_s),
-                _ => "–".into(),
-            };
+        let t = r.cells.get("table1/teacher");
+        let s = r.cells.get("table1/student");
+        let ratio = |c: Option<&Cell>| match (c.and_then(|c| c.lap_time_mean_s), &r.time_optimal) {
+            (Some(l), Some(o)) => format!("{:.3}", l / o.lap_time_s),
+            _ => "–".into(),
+        };
         if let Some(o) = &r.time_optimal {
             writeln!(
                 md,
@@ -481,10 +530,10 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
         writeln!(
             md,
             "| {name} | {} | {} | {} | {} | {} | {} |",
-            t.map_or("no teacher".into(), lap),
-            t.map_or("–".into(), cell),
-            s.map_or("no student".into(), lap),
-            s.map_or("–".into(), cell),
+            t.map_or("no teacher".into(), Cell::lap),
+            t.map_or("–".into(), Cell::markdown),
+            s.map_or("no student".into(), Cell::lap),
+            s.map_or("–".into(), Cell::markdown),
             ratio(t),
             ratio(s)
         )?;
@@ -508,70 +557,40 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
     )?;
     writeln!(
         md,
-        "\nClosest gate pass, clean runs (m to spare between the 0.15 m drone and the opening's edge; smallest over the episodes / mean of each episode's closest):\n"
+        "\nClean runs of Table I: closest gate pass (m to spare between the 0.15 m drone and the opening's edge; smallest over the episodes / mean of each episode's closest) and the fraction of steps with the next gate in the image:\n"
     )?;
-    let pass = |r: Option<&EvalReport>| match r {
-        Some(EvalReport {
+    let pass = |c: Option<&Cell>| match c {
+        Some(Cell {
             min_gate_clearance_m: Some(a),
             mean_min_gate_clearance_m: Some(b),
+            gate_in_view_fraction: v,
             ..
-        }) => format!("{a:.2} / {b:.2}"),
+        }) => format!("{a:.2} / {b:.2}, gate in view {:.0} %", 100.0 * v),
         _ => "–".into(),
     };
     for (name, r) in &all {
         writeln!(
             md,
-            "- {name}: teacher {}, student {}",
-            pass(r.teacher.as_ref()),
-            pass(r.student.as_ref())
+            "- {name}: teacher {}; student {}",
+            pass(r.cells.get("table1/teacher")),
+            pass(r.cells.get("table1/student"))
         )?;
     }
     writeln!(
         md,
         "\n## Table II: student success rate under visual disturbances\n"
     )?;
-    table_header(&mut md, disturbances.iter().map(|(l, _, _)| l.to_string()))?;
+    table_header(&mut md, disturbances.iter().map(|(l, _)| l.to_string()))?;
     for (name, r) in &all {
         write!(md, "| {name} |")?;
-        for (l, _, _) in &disturbances {
-            write!(
-                md,
-                " {} |",
-                r.disturbances.get(*l).map_or("no student".into(), cell)
-            )?;
+        for (l, _) in &disturbances {
+            write!(md, " {} |", r.md(&format!("table2/{l}")))?;
         }
         writeln!(md)?;
         if let Some(p) = paper_table2(name) {
             write!(md, "| {name} (paper) |")?;
             for v in p.iter().take(disturbances.len()) {
                 write!(md, " {v:.1} |")?;
-            }
-            writeln!(md)?;
-        }
-    }
-    if placements > 1 {
-        writeln!(
-            md,
-            "\nTable II's distractor cells over {placements} placements (seeds {seed}–{}): success rate pooled over them [95 % Wilson interval] (worst / best placement)\n",
-            seed + placements - 1
-        )?;
-        let labels: Vec<&str> = disturbances
-            .iter()
-            .filter(|(_, _, d)| d.blue_boxes + d.random_objects > 0)
-            .map(|(l, _, _)| *l)
-            .collect();
-        table_header(&mut md, labels.iter().map(|l| l.to_string()))?;
-        for (name, r) in &all {
-            write!(md, "| {name} |")?;
-            for l in &labels {
-                match (r.placements.get(*l), r.cells.get(&format!("table2/{l}"))) {
-                    (Some(v), Some(c)) if !v.is_empty() => {
-                        let lo = v.iter().map(|x| x.1).fold(f64::INFINITY, f64::min);
-                        let hi = v.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
-                        write!(md, " {} ({lo:.1} / {hi:.1}) |", c.markdown())?;
-                    }
-                    _ => write!(md, " no student |")?,
-                }
             }
             writeln!(md)?;
         }
@@ -584,13 +603,7 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
     for (name, r) in &all {
         write!(md, "| {name} |")?;
         for sd in &noise {
-            write!(
-                md,
-                " {} |",
-                r.state_noise
-                    .get(&format!("{sd:.2}"))
-                    .map_or("no student".into(), cell)
-            )?;
+            write!(md, " {} |", r.md(&format!("table3/{sd:.2}")))?;
         }
         writeln!(md)?;
         write!(md, "| {name} (paper) |")?;
@@ -603,6 +616,16 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
         }
         writeln!(md)?;
     }
+    let (met, with_paper) = all
+        .values()
+        .flat_map(|r| r.cells.iter())
+        .filter(|(k, _)| !k.starts_with("table1"))
+        .filter_map(|(_, c)| c.meets_paper)
+        .fold((0, 0), |(m, n), ok| (m + ok as usize, n + 1));
+    writeln!(
+        md,
+        "\nTables II and III: {met} of {with_paper} cells meet the paper's target."
+    )?;
     writeln!(
         md,
         "\nDrift figure: `{drift_png}`; embedding alignment: `cargo run --release --example encoder_report`."
@@ -641,4 +664,73 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
         t0.elapsed().as_secs_f64()
     );
     Ok(md)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use race_env::{BaselineConfig, BaselinePolicy};
+
+    fn baseline_runs(n: u64, episodes: usize) -> Vec<EvalReport> {
+        let track = Track::load("circle").unwrap();
+        let mut base = EvalConfig::for_track(track.clone());
+        base.episodes = episodes;
+        base.record_trajectories = true;
+        let mut policy =
+            BaselinePolicy::new(&track, &base.env.airframe, BaselineConfig::default()).unwrap();
+        fly(&mut policy, &base, None, n, |_, _| {}).unwrap()
+    }
+
+    /// The runs of one cell share no env seed: run 1's first episode is
+    /// not run 0's second (as it would be with consecutive base seeds).
+    #[test]
+    fn the_runs_of_a_cell_fly_distinct_start_states() {
+        let runs = baseline_runs(2, 2);
+        assert_eq!(runs.len(), 2);
+        for r in &runs {
+            assert_eq!(r.successes, 2, "{r:?}");
+        }
+        // Each episode's first recorded position: its jittered start.
+        let starts: Vec<[f32; 3]> = runs
+            .iter()
+            .flat_map(|r| r.trajectories.iter().map(|t| t[0]))
+            .collect();
+        assert_eq!(starts.len(), 4);
+        for i in 0..4 {
+            for j in i + 1..4 {
+                assert_ne!(starts[i], starts[j], "episodes {i} and {j}");
+            }
+        }
+    }
+
+    /// A cell pools its runs' episodes, with the Wilson interval of the
+    /// pooled count, the worst run, and the paper's target (0.95 for 1.0).
+    #[test]
+    fn cells_pool_their_runs_and_mark_the_papers_target() {
+        let mut runs = baseline_runs(2, 2);
+        // Run 1: one of its two episodes failed.
+        runs[1].successes = 1;
+        runs[1].success_rate = 0.5;
+        runs[1].lap_times_s.truncate(1);
+        let c = Cell::pooled(&runs, Some(1.0));
+        assert_eq!((c.episodes, c.placements), (4, 2));
+        assert_eq!(c.success_rate, 0.75);
+        assert_eq!(c.worst_placement, 0.5);
+        assert_eq!(c.runs, vec![1.0, 0.5]);
+        assert_eq!(
+            (c.ci95_low, c.ci95_high),
+            race_env::wilson_interval(3, 4, 1.96)
+        );
+        assert_eq!(c.meets_paper, Some(false));
+        let laps: Vec<f64> = runs[0]
+            .lap_times_s
+            .iter()
+            .chain(&runs[1].lap_times_s)
+            .copied()
+            .collect();
+        assert_eq!(c.lap_time_mean_s, Some(laps.iter().sum::<f64>() / 3.0));
+        assert_eq!(Cell::pooled(&runs, Some(0.7)).meets_paper, Some(true));
+        assert_eq!(Cell::pooled(&runs, None).meets_paper, None);
+        assert!(c.markdown().starts_with("0.75 [") && c.markdown().ends_with("(0.5) ✗"));
+    }
 }
