@@ -196,6 +196,16 @@ pub const HELD_OUT_PLACEMENTS: u64 = 10_000;
 /// `recipe seed + 1000`, env `i` seeded `+ i`); the tables stay below it.
 pub const SELECTION_SEEDS: u64 = 1000;
 
+/// `path` relative to the directory holding the registry's `models/` (the
+/// repository), so the tables do not name the machine's paths.
+fn shown(path: &std::path::Path, registry: &Registry) -> String {
+    let base = registry.root().parent().unwrap_or(registry.root());
+    path.strip_prefix(base)
+        .unwrap_or(path)
+        .display()
+        .to_string()
+}
+
 /// The distractor seed of placement `k` of a run seeded `seed`.
 fn placement_seed(seed: u64, k: u64) -> u64 {
     HELD_OUT_PLACEMENTS + seed + k
@@ -411,7 +421,7 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
         let student_path = loaded.as_ref().map(|l| l.path.clone());
         if let Some(l) = &loaded {
             res.student_training = Some(l.card.training_exposure());
-            res.student_path = Some(l.path.display().to_string());
+            res.student_path = Some(shown(&l.path, registry));
         }
         let mut student = loaded.map(|l| l.student);
         // Table I compares the student with the teacher it was distilled
@@ -430,7 +440,7 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
                 None => (None, None),
             },
         };
-        res.teacher_path = tpath.map(|p| p.display().to_string());
+        res.teacher_path = tpath.map(|p| shown(&p, registry));
         let paper1 = paper_table1(&track.name).map(|_| 1.0);
         if let Some(t) = teacher.as_mut() {
             let reports = fly(t, &base, None, table1_seeds, |_, _| {})?;
