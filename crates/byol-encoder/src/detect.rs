@@ -379,6 +379,11 @@ fn span_px(points: impl Iterator<Item = [f32; 2]>) -> f32 {
     (hi[0] - lo[0]).max(hi[1] - lo[1])
 }
 
+/// The larger side (px) of an `[x0, y0, x1, y1]` box.
+fn box_side_px([x0, y0, x1, y1]: [f32; 4]) -> f32 {
+    (x1 - x0).max(y1 - y0)
+}
+
 /// The size of a gate in the image (px): the larger side of its opening's
 /// bounding box when all four opening corners are in front of the camera,
 /// else the larger side of the frame's clipped box.
@@ -386,8 +391,7 @@ pub fn gate_size_px(t: &GateTruth) -> f32 {
     if t.corners_in_front {
         span_px(t.corners_px.iter().map(|c| [c.x, c.y]))
     } else {
-        let [x0, y0, x1, y1] = t.bbox_px;
-        (x1 - x0).max(y1 - y0)
+        box_side_px(t.bbox_px)
     }
 }
 
@@ -399,8 +403,7 @@ fn detection_size_px(d: &Detection) -> f32 {
     if span > 0.0 {
         span
     } else {
-        let [x0, y0, x1, y1] = d.bbox_px;
-        (x1 - x0).max(y1 - y0)
+        box_side_px(d.bbox_px)
     }
 }
 
