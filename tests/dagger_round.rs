@@ -431,3 +431,35 @@ fn a_seeded_round_is_identical_whatever_the_thread_count() {
     assert_eq!(one, two, "1 thread vs 2 threads");
     assert_eq!(two, again, "2 threads, run twice");
 }
+
+#[test]
+fn a_renderer_with_another_camera_is_refused() {
+    let teacher = circle_teacher();
+    let mut student = vision_student(5);
+    let env_cfg = EnvConfig::for_track(Track::circle());
+    let other = gate_render::CameraConfig {
+        width: env_cfg.camera.width / 2,
+        height: env_cfg.camera.height / 2,
+        ..env_cfg.camera
+    };
+    let mut renderer = Renderer::new(RendererConfig {
+        camera: other,
+        ..Default::default()
+    })
+    .expect("renderer (lavapipe)");
+    let cfg = DaggerConfig {
+        envs: 2,
+        steps_per_round: 2,
+        updates: 1,
+        batch: 4,
+        ..Default::default()
+    };
+    let mut dagger = Dagger::new(&student, cfg, env_cfg, 1).expect("dagger");
+    let err = dagger
+        .round(&mut student, &teacher, &mut renderer)
+        .expect_err("another camera accepted");
+    assert!(
+        matches!(&err, PolicyError::Config(m) if m.contains("camera")),
+        "{err}"
+    );
+}

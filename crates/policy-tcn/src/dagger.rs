@@ -34,9 +34,7 @@
 use candle_core::Tensor;
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use gate_render::{DistractorConfig, ImageBatch, RenderSettings, Renderer};
-use race_env::{
-    ACTION_DIM, EnvConfig, RaceVecEnv, STUDENT_STATE_DIM, StepBuffers, TEACHER_OBS_DIM, VecEnv,
-};
+use race_env::{ACTION_DIM, ClosedLoop, EnvConfig, RaceVecEnv, STUDENT_STATE_DIM, VecEnv};
 use rand::rngs::SmallRng;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -504,25 +502,31 @@ impl Dagger {
         let gerr = |e: gate_render::RenderError| PolicyError::Config(format!("renderer: {e}"));
         let base_scene = self.env.config().track.scene();
         renderer.set_scene(&base_scene).map_err(gerr)?;
+        if renderer.camera() != &self.env.config().camera {
+            return Err(PolicyError::Config(format!(
+                "the renderer's camera {:?} differs from the env's {:?}: the student would see images of another camera than the one its observations assume",
+                renderer.camera(),
+                self.env.config().camera
+            )));
+        }
         let mut disturbed = false;
-        let mut obs = vec![0f32; n * TEACHER_OBS_DIM];
+        let mut obs = vec![0f32; n * self.env.obs_dim()];
         self.env.reset(&mut obs).map_err(rerr)?;
         for i in 0..n {
             student.reset_env(i);
         }
-        let mut last: Vec<usize> = vec![usize::MAX; n];
-        // Per-env augmentation seed of the current episode (None: clean).
-        let mut aug: Vec<Option<u64>> = (0..n).map(|_| self.draw_augment()).collect();
-        // Per-env state-noise std of the current episode (0: clean).
-        let mut noise: Vec<f32> = (0..n).map(|_| self.draw_noise()).collect();
-        let (mut disturbed_steps, mut noisy_steps) = (0usize, 0usize);
-        let mut buf = StepBuffers::new(n, TEACHER_OBS_DIM);
-        let mut state = vec![0f32; n * STUDENT_STATE_DIM];
-        let mut images = ImageBatch::default();
-        let mut student_actions = vec![0f32; n * ACTION_DIM];
+        let mut episode = Episodes {
+            last: vec![usize::MAX; n],
+            aug: (0..n).map(|_| self.draw_augment()).collect(),
+            noise: (0..n).map(|_| self.draw_noise()).collect(),
+        };
+        let mut scratch = Scratch::default();
+        let mut disturbed_steps = 0usize;
         let first_new = self.samples();
         let (mut episodes, mut finished) = (0usize, 0usize);
-        let (mut teacher_steps, mut takeovers) = (0usize, 0usize);
+        // The evaluation's closed loop: render, act, step; envs restart here.
+        let mut lp = ClosedLoop::new(n);
+        let running = vec![false; n];
         let t0 = std::time::Instant::now();
         for step in 0..self.cfg.steps_per_round {
             if self.cfg.scene.prob > 0.0 && step % self.cfg.scene.period_steps == 0 {
@@ -534,73 +538,45 @@ impl Dagger {
                 disturbed = d;
             }
             disturbed_steps += usize::from(disturbed) * n;
-            // Teacher labels (actions clamped as the env applies them).
-            let (ta, tl) = teacher.labels(&obs)?;
-            // Student inputs and actions.
-            self.env.write_student_state(&mut state).map_err(rerr)?;
-            for (i, &std) in noise.iter().enumerate() {
-                if std > 0.0 {
-                    noisy_steps += 1;
-                    let row = &mut state[i * STUDENT_STATE_DIM..(i + 1) * STUDENT_STATE_DIM];
-                    for v in &mut row[..STUDENT_STATE_DIM - ACTION_DIM] {
-                        *v += std * self.gauss();
-                    }
-                }
-            }
-            renderer
-                .render_into(&self.env.body_poses(), &self.render, &mut images)
-                .map_err(gerr)?;
-            if aug.iter().any(Option::is_some) {
-                self.augment_images(&mut images, &aug, step);
-            }
-            let feats = student.step_features(&images, &state)?;
-            student.push(&feats);
-            student.act_from_history(&mut student_actions)?;
-            let mut actions = student_actions.clone();
-            for i in 0..n {
-                let base = self.samples();
-                self.data
-                    .feats
-                    .extend_from_slice(&feats[i * c..(i + 1) * c]);
-                self.data
-                    .actions
-                    .extend_from_slice(&ta[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
-                self.data.latents.extend_from_slice(&tl[i * l..(i + 1) * l]);
-                self.data.prev.push(last[i]);
-                last[i] = base;
-                let mixed = self.rng.random::<f64>() < beta;
-                let t = &ta[i * ACTION_DIM..(i + 1) * ACTION_DIM];
-                let strayed = self.cfg.takeover > 0.0 && {
-                    let d2: f32 = student_actions[i * ACTION_DIM..(i + 1) * ACTION_DIM]
-                        .iter()
-                        .zip(t)
-                        .map(|(s, t)| (s.clamp(-1.0, 1.0) - t).powi(2))
-                        .sum();
-                    d2.sqrt() as f64 > self.cfg.takeover
-                };
-                if mixed || strayed {
-                    actions[i * ACTION_DIM..(i + 1) * ACTION_DIM].copy_from_slice(t);
-                    teacher_steps += 1;
-                    takeovers += usize::from(strayed && !mixed);
-                }
-            }
-            self.env.step(&actions, &mut buf).map_err(rerr)?;
-            obs.copy_from_slice(&buf.obs);
-            for e in &buf.episodes {
+            let mut pilot = RolloutPilot {
+                student,
+                teacher,
+                cfg: &self.cfg,
+                data: &mut self.data,
+                rng: &mut self.rng,
+                episode: &mut episode,
+                scratch: &mut scratch,
+                step,
+                beta,
+            };
+            let ends = lp
+                .step(
+                    &mut self.env,
+                    &mut pilot,
+                    Some(&mut *renderer),
+                    &self.render,
+                    &running,
+                )
+                .map_err(|e| scratch.error.take().unwrap_or_else(|| rerr(e)))?;
+            for (i, end) in ends.iter().enumerate() {
+                let Some(e) = end else { continue };
                 episodes += 1;
                 if e.end == race_env::EpisodeEnd::Finished {
                     finished += 1;
                 }
-            }
-            for i in 0..n {
-                if buf.terminated[i] || buf.truncated[i] {
-                    student.reset_env(i);
-                    last[i] = usize::MAX;
-                    aug[i] = self.draw_augment();
-                    noise[i] = self.draw_noise();
-                }
+                self.env.reset_env(i);
+                student.reset_env(i);
+                episode.last[i] = usize::MAX;
+                episode.aug[i] = self.draw_augment();
+                episode.noise[i] = self.draw_noise();
             }
         }
+        let Scratch {
+            teacher_steps,
+            takeovers,
+            noisy_steps,
+            ..
+        } = scratch;
         let rollout_sps = (n * self.cfg.steps_per_round) as f64 / t0.elapsed().as_secs_f64();
         // The next round (and any caller's renderer use) starts clean.
         if disturbed {
@@ -689,12 +665,6 @@ impl Dagger {
     }
 
     /// A standard normal draw (Box–Muller).
-    fn gauss(&mut self) -> f32 {
-        let u1: f32 = self.rng.random::<f32>().max(f32::MIN_POSITIVE);
-        let u2: f32 = self.rng.random();
-        (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
-    }
-
     /// The scene and image settings of a new period, and whether it is
     /// disturbed ([`SceneRandomization`]).
     fn draw_scene(
@@ -747,40 +717,6 @@ impl Dagger {
             .then(|| self.rng.random())
     }
 
-    /// Applies each env's episode augmentation to its frame of rollout
-    /// step `step` in place (cutouts redrawn per
-    /// [`DaggerConfig::cutout_period_steps`]).
-    fn augment_images(&self, images: &mut ImageBatch, aug: &[Option<u64>], step: usize) {
-        let (h, w) = (images.height, images.width);
-        let len = h * w * 3;
-        let period = self.cfg.cutout_period_steps;
-        for (i, seed) in aug.iter().enumerate() {
-            let Some(seed) = *seed else { continue };
-            let px = &mut images.data[i * len..(i + 1) * len];
-            let f: Vec<f32> = px.iter().map(|&b| b as f32 / 255.0).collect();
-            // A fresh, reproducible cutout seed per period of the episode.
-            let out = match step.checked_div(period) {
-                None => byol_encoder::augment_batch(&f, 1, h, w, &self.cfg.augment, seed),
-                Some(k) => {
-                    let conv = byol_encoder::AugmentConfig {
-                        cutout_prob: 0.0,
-                        ..self.cfg.augment
-                    };
-                    let cut = byol_encoder::AugmentConfig {
-                        random_conv_prob: 0.0,
-                        ..self.cfg.augment
-                    };
-                    let once = byol_encoder::augment_batch(&f, 1, h, w, &conv, seed);
-                    let period_seed = seed ^ (k as u64 + 1).wrapping_mul(0xD1B5_4A32_D192_ED03);
-                    byol_encoder::augment_batch(&once, 1, h, w, &cut, period_seed)
-                }
-            };
-            for (d, v) in px.iter_mut().zip(out) {
-                *d = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
-            }
-        }
-    }
-
     /// Drops the oldest steps beyond `max_samples`, re-linking the rest.
     fn trim(&mut self) {
         let n = self.samples();
@@ -800,6 +736,175 @@ impl Dagger {
             } else {
                 *p - drop
             };
+        }
+    }
+}
+
+/// A standard normal draw (Box–Muller).
+fn gauss(rng: &mut SmallRng) -> f32 {
+    let u1: f32 = rng.random::<f32>().max(f32::MIN_POSITIVE);
+    let u2: f32 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}
+
+/// Per-env settings of the current episode of a round's rollouts.
+struct Episodes {
+    /// Index of the env's previous recorded step (usize::MAX: none yet).
+    last: Vec<usize>,
+    /// Augmentation seed (None: clean frames).
+    aug: Vec<Option<u64>>,
+    /// State-noise std (0: clean state).
+    noise: Vec<f32>,
+}
+
+/// Buffers and counters a round's rollout steps share.
+#[derive(Default)]
+struct Scratch {
+    images: ImageBatch,
+    state: Vec<f32>,
+    student_actions: Vec<f32>,
+    teacher_steps: usize,
+    takeovers: usize,
+    noisy_steps: usize,
+    /// The student's or teacher's own error, when a step failed on it.
+    error: Option<PolicyError>,
+}
+
+/// One rollout step of a round as a [`race_env::Policy`] for the
+/// evaluation's closed loop ([`ClosedLoop`]): embeds the (augmented)
+/// frames and the (noised) student state, records the step with the
+/// teacher's labels, and returns the executed actions (the teacher's with
+/// probability β or on a takeover, the student's otherwise).
+struct RolloutPilot<'a> {
+    student: &'a mut VisionStudent,
+    teacher: &'a MlpActorCritic,
+    cfg: &'a DaggerConfig,
+    data: &'a mut Samples,
+    rng: &'a mut SmallRng,
+    episode: &'a mut Episodes,
+    scratch: &'a mut Scratch,
+    step: usize,
+    beta: f64,
+}
+
+impl race_env::Policy for RolloutPilot<'_> {
+    fn name(&self) -> String {
+        "DAgger rollout".into()
+    }
+
+    fn needs_images(&self) -> bool {
+        true
+    }
+
+    fn act(
+        &mut self,
+        input: &race_env::PolicyInput<'_>,
+        actions: &mut [f32],
+    ) -> race_env::Result<()> {
+        self.label(input, actions).map_err(|e| {
+            let message = e.to_string();
+            self.scratch.error = Some(e);
+            race_env::RaceError::Policy {
+                policy: "DAgger rollout".into(),
+                message,
+            }
+        })
+    }
+}
+
+impl RolloutPilot<'_> {
+    fn label(&mut self, input: &race_env::PolicyInput<'_>, actions: &mut [f32]) -> Result<()> {
+        let n = input.n;
+        let tc = self.student.tcn.config();
+        let (c, l) = (tc.input_dim(), tc.latent_dim);
+        // Teacher labels (actions clamped as the env applies them).
+        let (ta, tl) = self.teacher.labels(input.teacher_obs)?;
+        // Student inputs and actions.
+        let sc = &mut *self.scratch;
+        sc.state.clear();
+        sc.state.extend_from_slice(input.student_state);
+        for (i, &std) in self.episode.noise.iter().enumerate() {
+            if std > 0.0 {
+                sc.noisy_steps += 1;
+                let row = &mut sc.state[i * STUDENT_STATE_DIM..(i + 1) * STUDENT_STATE_DIM];
+                for v in &mut row[..STUDENT_STATE_DIM - ACTION_DIM] {
+                    *v += std * gauss(self.rng);
+                }
+            }
+        }
+        let frames = input
+            .images
+            .ok_or_else(|| PolicyError::Config("the rollout rendered no images".into()))?;
+        sc.images.clone_from(frames);
+        if self.episode.aug.iter().any(Option::is_some) {
+            augment_images(self.cfg, &mut sc.images, &self.episode.aug, self.step);
+        }
+        let feats = self.student.step_features(&sc.images, &sc.state)?;
+        self.student.push(&feats);
+        sc.student_actions.resize(n * ACTION_DIM, 0.0);
+        self.student.act_from_history(&mut sc.student_actions)?;
+        actions.copy_from_slice(&sc.student_actions);
+        for i in 0..n {
+            let base = self.data.prev.len();
+            self.data
+                .feats
+                .extend_from_slice(&feats[i * c..(i + 1) * c]);
+            self.data
+                .actions
+                .extend_from_slice(&ta[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+            self.data.latents.extend_from_slice(&tl[i * l..(i + 1) * l]);
+            self.data.prev.push(self.episode.last[i]);
+            self.episode.last[i] = base;
+            let mixed = self.rng.random::<f64>() < self.beta;
+            let t = &ta[i * ACTION_DIM..(i + 1) * ACTION_DIM];
+            let strayed = self.cfg.takeover > 0.0 && {
+                let d2: f32 = sc.student_actions[i * ACTION_DIM..(i + 1) * ACTION_DIM]
+                    .iter()
+                    .zip(t)
+                    .map(|(s, t)| (s.clamp(-1.0, 1.0) - t).powi(2))
+                    .sum();
+                d2.sqrt() as f64 > self.cfg.takeover
+            };
+            if mixed || strayed {
+                actions[i * ACTION_DIM..(i + 1) * ACTION_DIM].copy_from_slice(t);
+                sc.teacher_steps += 1;
+                sc.takeovers += usize::from(strayed && !mixed);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Applies each env's episode augmentation to its frame of rollout
+/// step `step` in place (cutouts redrawn per
+/// [`DaggerConfig::cutout_period_steps`]).
+fn augment_images(cfg: &DaggerConfig, images: &mut ImageBatch, aug: &[Option<u64>], step: usize) {
+    let (h, w) = (images.height, images.width);
+    let len = h * w * 3;
+    let period = cfg.cutout_period_steps;
+    for (i, seed) in aug.iter().enumerate() {
+        let Some(seed) = *seed else { continue };
+        let px = &mut images.data[i * len..(i + 1) * len];
+        let f: Vec<f32> = px.iter().map(|&b| b as f32 / 255.0).collect();
+        // A fresh, reproducible cutout seed per period of the episode.
+        let out = match step.checked_div(period) {
+            None => byol_encoder::augment_batch(&f, 1, h, w, &cfg.augment, seed),
+            Some(k) => {
+                let conv = byol_encoder::AugmentConfig {
+                    cutout_prob: 0.0,
+                    ..cfg.augment
+                };
+                let cut = byol_encoder::AugmentConfig {
+                    random_conv_prob: 0.0,
+                    ..cfg.augment
+                };
+                let once = byol_encoder::augment_batch(&f, 1, h, w, &conv, seed);
+                let period_seed = seed ^ (k as u64 + 1).wrapping_mul(0xD1B5_4A32_D192_ED03);
+                byol_encoder::augment_batch(&once, 1, h, w, &cut, period_seed)
+            }
+        };
+        for (d, v) in px.iter_mut().zip(out) {
+            *d = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
         }
     }
 }

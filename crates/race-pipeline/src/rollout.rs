@@ -1,31 +1,72 @@
 //! Viewpoints along flights of the shipped teacher (or the baseline), for
 //! rendering datasets and reports.
 
-use anyhow::{Context, Result};
-use gate_render::Pose;
+use anyhow::{Result, bail};
+use gate_render::{Pose, RenderSettings};
 use policy_tcn::MlpActorCritic;
 use race_env::{
-    ACTION_DIM, BaselinePolicy, EnvConfig, Policy, PolicyInput, Privileged, RaceVecEnv,
-    STUDENT_STATE_DIM, StepBuffers, Track, VecEnv,
+    ACTION_DIM, BaselinePolicy, ClosedLoop, EnvConfig, Policy, PolicyInput, RaceError, RaceVecEnv,
+    Track, VecEnv,
 };
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
-/// A batch of envs flown by the shipped teacher `models/teacher-<track>`
-/// (the baseline controller when there is none), with per-episode
-/// Gaussian action noise drawn from `noise_levels`.
-pub struct PoseSampler {
-    env: RaceVecEnv,
+/// The pilot of a [`PoseSampler`]: the teacher (the baseline controller
+/// when there is none) with per-episode Gaussian action noise, as a
+/// [`Policy`] so the evaluation's closed loop ([`ClosedLoop`]) flies it.
+struct NoisyPilot {
     teacher: Option<MlpActorCritic>,
     baseline: BaselinePolicy,
-    noise_levels: Vec<f32>,
+    /// Each env's action-noise std of its current episode.
     noise: Vec<f32>,
-    obs: Vec<f32>,
-    buf: StepBuffers,
-    actions: Vec<f32>,
-    student: Vec<f32>,
     rng: SmallRng,
+}
+
+impl Policy for NoisyPilot {
+    fn name(&self) -> String {
+        match self.teacher {
+            Some(_) => "noisy teacher".into(),
+            None => "noisy baseline".into(),
+        }
+    }
+
+    fn act(&mut self, input: &PolicyInput<'_>, actions: &mut [f32]) -> race_env::Result<()> {
+        match self.teacher.as_mut() {
+            Some(t) => t.act(input, actions)?,
+            None => self.baseline.act(input, actions)?,
+        }
+        for (i, a) in actions.chunks_mut(ACTION_DIM).enumerate() {
+            if self.noise[i] > 0.0 {
+                let d = Normal::new(0.0, self.noise[i]).map_err(|e| RaceError::Policy {
+                    policy: "noisy pilot".into(),
+                    message: format!("action noise std {}: {e}", self.noise[i]),
+                })?;
+                for v in a.iter_mut() {
+                    *v = (*v + d.sample(&mut self.rng)).clamp(-1.0, 1.0);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn reset(&mut self, env: usize) {
+        if self.teacher.is_none() {
+            self.baseline.reset(env);
+        }
+    }
+}
+
+/// A batch of envs flown by the shipped teacher `models/teacher-<track>`
+/// (the baseline controller when there is none), with per-episode
+/// Gaussian action noise drawn from `noise_levels`, through the
+/// evaluation's closed loop ([`ClosedLoop`]); a finished episode restarts.
+pub struct PoseSampler {
+    env: RaceVecEnv,
+    pilot: NoisyPilot,
+    noise_levels: Vec<f32>,
+    lp: ClosedLoop,
+    running: Vec<bool>,
     /// Which policy flies ("teacher models/…" or "baseline …").
     pub source: String,
 }
@@ -34,6 +75,7 @@ impl PoseSampler {
     /// `n` envs on `track` flown by the teacher at `teacher` (the baseline
     /// controller when `None`); `along_track_prob` of the episodes start
     /// spread along the track (the rest at the start, jittered by 0.1 m).
+    /// A noise level that is negative or not finite is an error.
     pub fn new(
         track: &Track,
         teacher: Option<&std::path::Path>,
@@ -42,6 +84,9 @@ impl PoseSampler {
         along_track_prob: f32,
         noise_levels: &[f32],
     ) -> Result<Self> {
+        if let Some(bad) = noise_levels.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
+            bail!("action-noise level {bad}: must be finite and >= 0");
+        }
         let (teacher, source) = match teacher {
             Some(p) => (
                 Some(crate::models::load_teacher(p)?),
@@ -56,7 +101,6 @@ impl PoseSampler {
         let mut env = RaceVecEnv::new(cfg, n, seed)?;
         let mut obs = vec![0.0; n * env.obs_dim()];
         env.reset(&mut obs)?;
-        let buf = StepBuffers::new(n, env.obs_dim());
         let levels = if noise_levels.is_empty() {
             vec![0.0]
         } else {
@@ -68,15 +112,15 @@ impl PoseSampler {
             .collect();
         Ok(Self {
             env,
-            teacher,
-            baseline,
+            pilot: NoisyPilot {
+                teacher,
+                baseline,
+                noise,
+                rng,
+            },
             noise_levels: levels,
-            noise,
-            obs,
-            buf,
-            actions: vec![0.0; n * ACTION_DIM],
-            student: vec![0.0; n * STUDENT_STATE_DIM],
-            rng,
+            lp: ClosedLoop::new(n),
+            running: vec![false; n],
             source,
         })
     }
@@ -91,51 +135,24 @@ impl PoseSampler {
         self.env.body_poses()
     }
 
-    /// One control step of every env (auto-reset); returns which envs
-    /// ended an episode in it.
+    /// One control step of every env (a finished episode restarts, with a
+    /// new noise level); returns which envs ended an episode in it.
     pub fn step(&mut self) -> Result<Vec<bool>> {
-        let n = self.env.num_envs();
-        match self.teacher.as_mut() {
-            Some(t) => t.act_deterministic(&self.obs, &mut self.actions)?,
-            None => {
-                self.env.write_student_state(&mut self.student)?;
-                let privileged: Vec<Privileged> = (0..n)
-                    .map(|i| Privileged {
-                        state: *self.env.state(i),
-                        target_gate: self.env.target_gate(i),
-                        gates_passed: self.env.gates_passed(i),
-                        time_s: self.env.episode_time_s(i),
-                    })
-                    .collect();
-                let input = PolicyInput {
-                    n,
-                    teacher_obs: &self.obs,
-                    student_state: &self.student,
-                    images: None,
-                    privileged: &privileged,
-                };
-                self.baseline.act(&input, &mut self.actions)?;
-            }
-        }
-        for (i, a) in self.actions.chunks_mut(ACTION_DIM).enumerate() {
-            if self.noise[i] > 0.0 {
-                let d = Normal::new(0.0, self.noise[i]).context("action noise")?;
-                for v in a.iter_mut() {
-                    *v = (*v + d.sample(&mut self.rng)).clamp(-1.0, 1.0);
-                }
-            }
-        }
-        self.env.step(&self.actions, &mut self.buf)?;
-        self.obs.copy_from_slice(&self.buf.obs);
-        let mut ended = vec![false; n];
-        for i in 0..n {
-            if self.buf.terminated[i] || self.buf.truncated[i] {
+        let ends = self.lp.step(
+            &mut self.env,
+            &mut self.pilot,
+            None,
+            &RenderSettings::default(),
+            &self.running,
+        )?;
+        let mut ended = vec![false; ends.len()];
+        for (i, end) in ends.iter().enumerate() {
+            if end.is_some() {
                 ended[i] = true;
-                self.noise[i] =
-                    self.noise_levels[self.rng.random_range(0..self.noise_levels.len())];
-                if self.teacher.is_none() {
-                    self.baseline.reset(i);
-                }
+                self.env.reset_env(i);
+                let levels = &self.noise_levels;
+                self.pilot.noise[i] = levels[self.pilot.rng.random_range(0..levels.len())];
+                self.pilot.reset(i);
             }
         }
         Ok(ended)
