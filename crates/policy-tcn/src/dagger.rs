@@ -526,7 +526,7 @@ impl Dagger {
         let (mut episodes, mut finished) = (0usize, 0usize);
         // The evaluation's closed loop: render, act, step; envs restart here.
         let mut lp = ClosedLoop::new(n);
-        let running = vec![false; n];
+        let none_done = vec![false; n];
         let t0 = std::time::Instant::now();
         for step in 0..self.cfg.steps_per_round {
             if self.cfg.scene.prob > 0.0 && step % self.cfg.scene.period_steps == 0 {
@@ -555,7 +555,7 @@ impl Dagger {
                     &mut pilot,
                     Some(&mut *renderer),
                     &self.render,
-                    &running,
+                    &none_done,
                 )
                 .map_err(|e| scratch.error.take().unwrap_or_else(|| rerr(e)))?;
             for (i, end) in ends.iter().enumerate() {

@@ -66,7 +66,8 @@ pub struct PoseSampler {
     pilot: NoisyPilot,
     noise_levels: Vec<f32>,
     lp: ClosedLoop,
-    running: Vec<bool>,
+    /// The closed loop's `done` flags: none (finished envs restart here).
+    none_done: Vec<bool>,
     /// Which policy flies ("teacher models/…" or "baseline …").
     pub source: String,
 }
@@ -120,7 +121,7 @@ impl PoseSampler {
             },
             noise_levels: levels,
             lp: ClosedLoop::new(n),
-            running: vec![false; n],
+            none_done: vec![false; n],
             source,
         })
     }
@@ -143,7 +144,7 @@ impl PoseSampler {
             &mut self.pilot,
             None,
             &RenderSettings::default(),
-            &self.running,
+            &self.none_done,
         )?;
         let mut ended = vec![false; ends.len()];
         for (i, end) in ends.iter().enumerate() {
