@@ -18,6 +18,8 @@ use rand_distr::{Distribution, Normal};
 struct NoisyPilot {
     teacher: Option<MlpActorCritic>,
     baseline: BaselinePolicy,
+    /// The action-noise stds an episode draws from.
+    levels: Vec<f32>,
     /// Each env's action-noise std of its current episode.
     noise: Vec<f32>,
     rng: SmallRng,
@@ -50,7 +52,9 @@ impl Policy for NoisyPilot {
         Ok(())
     }
 
+    /// A new episode of `env`: a new noise level (and a fresh baseline).
     fn reset(&mut self, env: usize) {
+        self.noise[env] = self.levels[self.rng.random_range(0..self.levels.len())];
         if self.teacher.is_none() {
             self.baseline.reset(env);
         }
@@ -64,7 +68,6 @@ impl Policy for NoisyPilot {
 pub struct PoseSampler {
     env: RaceVecEnv,
     pilot: NoisyPilot,
-    noise_levels: Vec<f32>,
     lp: ClosedLoop,
     /// The closed loop's `done` flags: none (finished envs restart here).
     none_done: Vec<bool>,
@@ -116,10 +119,10 @@ impl PoseSampler {
             pilot: NoisyPilot {
                 teacher,
                 baseline,
+                levels,
                 noise,
                 rng,
             },
-            noise_levels: levels,
             lp: ClosedLoop::new(n),
             none_done: vec![false; n],
             source,
@@ -146,15 +149,10 @@ impl PoseSampler {
             &RenderSettings::default(),
             &self.none_done,
         )?;
-        let mut ended = vec![false; ends.len()];
-        for (i, end) in ends.iter().enumerate() {
-            if end.is_some() {
-                ended[i] = true;
-                self.env.reset_env(i);
-                let levels = &self.noise_levels;
-                self.pilot.noise[i] = levels[self.pilot.rng.random_range(0..levels.len())];
-                self.pilot.reset(i);
-            }
+        let ended: Vec<bool> = ends.iter().map(Option::is_some).collect();
+        for i in (0..ended.len()).filter(|&i| ended[i]) {
+            self.env.reset_env(i);
+            self.pilot.reset(i);
         }
         Ok(ended)
     }
