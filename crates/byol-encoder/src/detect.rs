@@ -8,6 +8,12 @@
 //! assigned to the scale whose nominal size (twice its stride: 16, 32, 64 px
 //! at 64×64) is nearest its larger box side in log space, and to the cell
 //! holding its box centre; if two gates share a cell the larger one wins.
+//! With `center_radius` r > 0 the neighbouring cells whose centres lie
+//! within r strides of the box centre on both axes (and inside the box) are
+//! positives of that gate too, as YOLOv5 and FCOS's centre sampling assign
+//! several cells per object: more positives per gate, and a gate whose
+//! centre sits near a cell border no longer has a near-identical negative
+//! beside it.
 //!
 //! Per cell the head predicts an objectness logit, the box as
 //! `(dx, dy, ln w/s, ln h/s)` — centre offsets from the cell centre and log
@@ -43,6 +49,10 @@ pub struct DetectionConfig {
     pub conf_threshold: f32,
     /// Non-maximum suppression IoU (default: 0.5).
     pub nms_iou: f32,
+    /// Centre sampling: cells whose centres lie within this many strides of
+    /// a gate's box centre on both axes, and inside its box, are positives
+    /// too; 0 assigns the centre cell only (default: 0).
+    pub center_radius: f32,
 }
 
 impl Default for DetectionConfig {
@@ -54,6 +64,7 @@ impl Default for DetectionConfig {
             corner_weight: 1.0,
             conf_threshold: 0.5,
             nms_iou: 0.5,
+            center_radius: 0.0,
         }
     }
 }
@@ -116,7 +127,8 @@ pub struct Targets {
     pub corner_mask: [Vec<f32>; LEVELS],
     /// Number of images.
     pub n: usize,
-    /// Number of positive gates.
+    /// Number of positive cells (one per positive gate unless centre
+    /// sampling assigns several).
     pub positives: usize,
 }
 
@@ -138,43 +150,62 @@ impl Targets {
         }
         // Size of the gate currently owning each cell.
         let mut owner: [Vec<f32>; LEVELS] = grids.map(|g| vec![0.0; n * g * g]);
-        for (i, gates) in truth.iter().enumerate() {
-            for g in gates {
-                if det.role(g) != GateRole::Positive {
-                    continue;
-                }
-                let [x0, y0, x1, y1] = g.bbox_px;
-                let (bw, bh) = (x1 - x0, y1 - y0);
-                let l = level_for(bw.max(bh));
-                let s = STRIDES[l] as f32;
-                let gs = grids[l];
-                let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
-                let col = ((cx / s) as usize).min(gs - 1);
-                let row = ((cy / s) as usize).min(gs - 1);
-                let cell = (i * gs + row) * gs + col;
-                if owner[l][cell] >= bw * bh {
-                    continue;
-                }
-                if owner[l][cell] == 0.0 {
-                    t.positives += 1;
-                }
-                owner[l][cell] = bw * bh;
-                let (ccx, ccy) = (col as f32 + 0.5, row as f32 + 0.5);
-                t.obj[l][cell] = 1.0;
-                t.boxes[l][cell * 4..cell * 4 + 4].copy_from_slice(&[
-                    cx / s - ccx,
-                    cy / s - ccy,
-                    (bw / s).ln(),
-                    (bh / s).ln(),
-                ]);
-                if g.corners_in_front {
-                    for (k, c) in g.corners_px.iter().enumerate() {
-                        t.corners[l][cell * 8 + 2 * k] = (c.x / s - ccx) / 4.0;
-                        t.corners[l][cell * 8 + 2 * k + 1] = (c.y / s - ccy) / 4.0;
+        let r = det.center_radius.max(0.0);
+        // Pass 0 assigns every gate's centre cell (the larger gate wins a
+        // shared cell); pass 1 gives centre sampling's neighbours to the
+        // cells no gate's centre claimed.
+        for pass in 0..if r > 0.0 { 2 } else { 1 } {
+            for (i, gates) in truth.iter().enumerate() {
+                for g in gates {
+                    if det.role(g) != GateRole::Positive {
+                        continue;
                     }
-                    t.corner_mask[l][cell] = 1.0;
-                } else {
-                    t.corner_mask[l][cell] = 0.0;
+                    let [x0, y0, x1, y1] = g.bbox_px;
+                    let (bw, bh) = (x1 - x0, y1 - y0);
+                    let l = level_for(bw.max(bh));
+                    let s = STRIDES[l] as f32;
+                    let gs = grids[l];
+                    let (cx, cy) = (0.5 * (x0 + x1) / s, 0.5 * (y0 + y1) / s);
+                    let col = (cx as usize).min(gs - 1);
+                    let row = (cy as usize).min(gs - 1);
+                    let reach = if pass == 0 { 0 } else { r.ceil() as usize };
+                    for rr in row.saturating_sub(reach)..(row + reach + 1).min(gs) {
+                        for cc in col.saturating_sub(reach)..(col + reach + 1).min(gs) {
+                            let (ccx, ccy) = (cc as f32 + 0.5, rr as f32 + 0.5);
+                            let cell = (i * gs + rr) * gs + cc;
+                            let take = if pass == 0 {
+                                owner[l][cell] < bw * bh
+                            } else {
+                                owner[l][cell] == 0.0
+                                    && (cx - ccx).abs() < r
+                                    && (cy - ccy).abs() < r
+                                    && (x0..=x1).contains(&(ccx * s))
+                                    && (y0..=y1).contains(&(ccy * s))
+                            };
+                            if !take {
+                                continue;
+                            }
+                            if owner[l][cell] == 0.0 {
+                                t.positives += 1;
+                            }
+                            owner[l][cell] = bw * bh;
+                            t.obj[l][cell] = 1.0;
+                            t.boxes[l][cell * 4..cell * 4 + 4].copy_from_slice(&[
+                                cx - ccx,
+                                cy - ccy,
+                                (bw / s).ln(),
+                                (bh / s).ln(),
+                            ]);
+                            t.corner_mask[l][cell] = 0.0;
+                            if g.corners_in_front {
+                                for (k, c) in g.corners_px.iter().enumerate() {
+                                    t.corners[l][cell * 8 + 2 * k] = (c.x / s - ccx) / 4.0;
+                                    t.corners[l][cell * 8 + 2 * k + 1] = (c.y / s - ccy) / 4.0;
+                                }
+                                t.corner_mask[l][cell] = 1.0;
+                            }
+                        }
+                    }
                 }
             }
         }

@@ -177,3 +177,46 @@ fn size_ranges_score_only_gates_of_that_size() {
     assert_eq!(m.ap50, 0.0);
     assert!((m.precision - 0.0).abs() < 1e-9, "{m:?}");
 }
+
+/// Centre sampling: with `center_radius` 1 a gate owns the cells whose
+/// centres lie within one stride of its box centre on both axes (and inside
+/// its box), each with the box relative to its own centre, so all decode to
+/// the same box; a neighbour never takes another gate's centre cell.
+#[test]
+fn centre_sampling_assigns_the_neighbouring_cells() {
+    let enc = EncoderConfig::default();
+    let det = DetectionConfig {
+        center_radius: 1.0,
+        ..DetectionConfig::default()
+    };
+    let cell = |col: usize, row: usize| row * 8 + col;
+    // Centre (19, 21) at stride 8 is (2.375, 2.625) cells: the cell centres
+    // of columns 1, 2 and rows 2, 3 are within one stride, those of
+    // column 3 and row 1 are not.
+    let a = gate(12.0, 14.0, 26.0, 28.0);
+    let t = Targets::build(&[vec![a]], &enc, &det);
+    assert_eq!(t.positives, 4);
+    for (c, r) in [(1, 2), (2, 2), (1, 3), (2, 3)] {
+        assert_eq!(t.obj[0][cell(c, r)], 1.0, "cell ({c}, {r})");
+    }
+    let heads = perfect_heads(&t, &enc);
+    let dets = decode(&heads, 0.5, &det).expect("decode");
+    // Four identical boxes, one after non-maximum suppression.
+    assert_eq!(dets[0].len(), 1);
+    assert!(iou(&dets[0][0].bbox_px, &a.bbox_px) > 0.999);
+    // Radius 0.5: the neighbours are 0.875 strides away, so none.
+    let half = DetectionConfig {
+        center_radius: 0.5,
+        ..det
+    };
+    assert_eq!(Targets::build(&[vec![a]], &enc, &half).positives, 1);
+    // A smaller gate centred in one of a's neighbours, (1, 2), keeps it.
+    let b = gate(10.0, 16.0, 20.0, 26.0);
+    let t = Targets::build(&[vec![a, b]], &enc, &det);
+    assert!((t.boxes[0][cell(1, 2) * 4] - (15.0 / 8.0 - 1.5)).abs() < 1e-6);
+    assert!((t.boxes[0][cell(2, 2) * 4] - (19.0 / 8.0 - 2.5)).abs() < 1e-6);
+    assert_eq!(t.positives, 4);
+    // The default keeps one cell per gate.
+    let t = Targets::build(&[vec![a, b]], &enc, &DetectionConfig::default());
+    assert_eq!(t.positives, 2);
+}

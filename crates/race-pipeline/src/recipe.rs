@@ -412,7 +412,12 @@ recipe! {
         /// Train with the BYOL loss beside detection (false: detection only, the ablation).
         byol: bool,
     }
-    optional {}
+    optional {
+        /// Width multiple of the backbone and neck channels (default: 1, channels 8-16-32-64-64 and neck 32).
+        width: f64,
+        /// Centre-sampling radius of the detection targets in strides (default: 0, the centre cell only; `byol_encoder::DetectionConfig::center_radius`).
+        center_radius: f32,
+    }
 }
 
 impl Recipe for EncoderRecipe {
@@ -431,6 +436,12 @@ impl Recipe for EncoderRecipe {
         }
         check(self.epochs >= 1, "epochs", || "must be at least 1".into())?;
         check(self.batch >= 2, "batch", || "must be at least 2".into())?;
+        if let Some(w) = self.width {
+            positive("width", w)?;
+        }
+        if let Some(r) = self.center_radius {
+            non_negative("center_radius", r.into())?;
+        }
         Ok(())
     }
 }

@@ -28,12 +28,21 @@ use crate::recipe::EncoderRecipe;
 /// The training and network settings of `recipe` (the network's image
 /// size is the dataset's).
 pub fn configs(recipe: &EncoderRecipe) -> (TrainConfig, EncoderConfig) {
-    let train = TrainConfig {
+    let mut train = TrainConfig {
         batch: recipe.batch,
         byol_weight: if recipe.byol { 1.0 } else { 0.0 },
         ..Default::default()
     };
-    (train, EncoderConfig::default())
+    if let Some(r) = recipe.center_radius {
+        train.detection.center_radius = r;
+    }
+    let mut enc = EncoderConfig::default();
+    if let Some(w) = recipe.width {
+        let scale = |c: usize| ((c as f64 * w).round() as usize).max(1);
+        enc.backbone_channels = enc.backbone_channels.map(scale);
+        enc.neck_channels = scale(enc.neck_channels);
+    }
+    (train, enc)
 }
 
 /// Trains the encoder of `recipe` on its dataset, writing the weights and
