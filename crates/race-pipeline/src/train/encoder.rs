@@ -240,8 +240,39 @@ pub fn train(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::recipe::{EncoderOverrides, load};
+    use crate::recipe::{EncoderOverrides, Recipe, load};
     use crate::registry::Registry;
+
+    /// `width` scales every backbone and neck channel count and
+    /// `center_radius` reaches the detection targets; without them the
+    /// defaults stand.
+    #[test]
+    fn width_and_centre_sampling_reach_the_configs() {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/recipes/encoder.toml");
+        let base: EncoderRecipe = load(&file, &EncoderOverrides::default()).unwrap();
+        let (train, enc) = configs(&base);
+        assert_eq!(enc, EncoderConfig::default());
+        assert_eq!(train.detection.center_radius, 0.0);
+        let wide = EncoderRecipe {
+            width: Some(2.0),
+            center_radius: Some(1.0),
+            ..base.clone()
+        };
+        let (train, enc) = configs(&wide);
+        assert_eq!(enc.backbone_channels, [16, 32, 64, 128, 128]);
+        assert_eq!(enc.neck_channels, 64);
+        assert_eq!(
+            enc.embedding_dim(),
+            EncoderConfig::default().embedding_dim()
+        );
+        assert_eq!(train.detection.center_radius, 1.0);
+        let bad = EncoderRecipe {
+            width: Some(0.0),
+            ..base
+        };
+        let err = bad.validate().unwrap_err().to_string();
+        assert!(err.contains("width"), "{err}");
+    }
 
     /// Each shipped encoder's recipe derives the settings its card
     /// recorded, and names the dataset (size, seed, distractors, flight
