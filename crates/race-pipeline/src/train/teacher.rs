@@ -297,6 +297,6 @@ mod tests {
             assert_eq!(ev.episodes, s.eval.episodes, "{}", e.name);
             n += 1;
         }
-        assert_eq!(n, 6);
+        assert_eq!(n, 7);
     }
 }
