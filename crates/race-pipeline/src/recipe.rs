@@ -361,9 +361,16 @@ impl Recipe for StudentRecipe {
         probability("beta_start", self.beta_start)?;
         probability("scene_prob", self.scene_prob)?;
         probability("blue_box_prob", self.blue_box_prob)?;
-        check(self.min_blue_boxes <= 60, "min_blue_boxes", || {
-            format!("must be at most 60, got {}", self.min_blue_boxes)
-        })?;
+        check(
+            (1..=60).contains(&self.min_blue_boxes),
+            "min_blue_boxes",
+            || {
+                format!(
+                    "must be in 1..=60 (the fewest blue boxes of a randomised scene), got {}",
+                    self.min_blue_boxes
+                )
+            },
+        )?;
         probability("noise_prob", self.noise_prob)?;
         non_negative("noise_max", self.noise_max.into())?;
         non_negative("state_noise", self.state_noise.into())?;
@@ -564,6 +571,15 @@ mod tests {
                 .to_string();
             assert!(e.contains(needle), "{needle}: {e}");
         }
+        // A scene randomisation without blue boxes is not a recipe error
+        // left for training to find.
+        let student = std::fs::read_to_string(recipes_dir().join("student-circle.toml")).unwrap();
+        let t = student.replace("min_blue_boxes = 1", "min_blue_boxes = 0");
+        assert_ne!(t, student);
+        let e = from_str::<StudentRecipe, _>(&t, &StudentOverrides::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`min_blue_boxes`") && e.contains("got 0"), "{e}");
         let e =
             load::<TeacherRecipe, _>(Path::new("/nonexistent.toml"), &TeacherOverrides::default())
                 .unwrap_err();
