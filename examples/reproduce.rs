@@ -1,14 +1,17 @@
 //! Regenerate the paper's tables for our system.
 //!
-//! `cargo run --release --example reproduce [-- --quick] [--tracks circle,figure8,splits] [--student PATH] [--placements 8] [--table1-seeds 3]`
+//! `cargo run --release --example reproduce [-- --quick] [--tracks circle,figure8,splits] [--seen | --student PATH] [--placements 8] [--table1-seeds 3]`
 //!
 //! Tables I–III and the drift figure from the shipped weights (each track's
 //! registered student, the teacher and encoder its model card names),
 //! under the evaluation protocol, by `race_pipeline::tables` (its docs say
 //! what every table holds): `results/tables.md`, `results/tables.json`
 //! (every cell pooled over its runs, with its 95 % Wilson interval) and
-//! `results/drift.png`. `--student PATH` (one track) evaluates that
-//! checkpoint instead and writes `results/tables-<name>.*`.
+//! `results/drift.png`. The shipped students are the paper's protocol (no
+//! tested disturbance seen in training); `--seen` tables the
+//! domain-randomised ones into `results/tables-seen.*`. `--student PATH`
+//! (one track) evaluates that checkpoint instead and writes
+//! `results/tables-<name>.*`.
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
@@ -17,7 +20,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Parser;
-use race_pipeline::registry::Registry;
+use race_pipeline::registry::{Registry, StudentSet};
 use race_pipeline::tables::{TablesConfig, run};
 
 /// Regenerate the paper's Tables I–III and drift figure.
@@ -39,8 +42,12 @@ struct Cli {
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
     table1_seeds: u64,
     /// A student checkpoint to evaluate instead of the shipped one (one track).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "seen")]
     student: Option<PathBuf>,
+    /// Table the domain-randomised students ("disturbances seen") into
+    /// `results/tables-seen.*` instead of the paper-protocol ones.
+    #[arg(long)]
+    seen: bool,
 }
 
 fn main() -> Result<()> {
@@ -52,6 +59,11 @@ fn main() -> Result<()> {
         placements: cli.placements,
         table1_seeds: cli.table1_seeds,
         student: cli.student,
+        set: if cli.seen {
+            StudentSet::Seen
+        } else {
+            StudentSet::Unseen
+        },
     };
     run(&cfg, &Registry::shipped()?)?;
     Ok(())

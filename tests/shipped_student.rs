@@ -1,10 +1,10 @@
-//! End to end, vision in the loop: the students shipped in `models/`
-//! (trained by the `train_student` example) load with the encoder their
+//! End to end, vision in the loop: the default students shipped in
+//! `models/` (the paper's protocol, trained by the `train_student` example
+//! from `configs/recipes/student-<track>-unseen.toml`) load with the encoder their
 //! manifests name and race their tracks from the camera and partial state
 //! under the evaluation protocol (start jitter ±0.1 m, lavapipe rendering
 //! every control step) with a lap time within 3 % of their teacher's (the
-//! one their manifest names; the
-//! issue's target): circle in every one of 5 episodes, figure8 and Split-S
+//! one their manifest names): circle in every one of 5 episodes, figure8 and Split-S
 //! in at least 9 of 10 (`race -- --track <t>` measured 10/10 on each).
 
 use gate_render::{Renderer, RendererConfig};

@@ -551,7 +551,7 @@ fn legacy_fixed_noise(command: &str) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::registry::Registry;
+    use crate::registry::{Registry, StudentSet};
 
     #[test]
     fn every_registered_card_reads_and_round_trips() {
@@ -569,11 +569,16 @@ mod tests {
     #[test]
     fn students_say_what_they_saw() {
         let r = Registry::shipped().unwrap();
-        let s = r.student_for("splits").unwrap();
+        let s = r.student_of("splits", StudentSet::Seen).unwrap();
         let card = ModelCard::read(r.weights(s)).unwrap();
         let e = card.training_exposure();
         assert!(e.starts_with("visual disturbances seen"), "{e}");
         assert!(e.contains("hue probes"), "{e}");
+        // The default, the paper's protocol, saw none and was kept by clean laps.
+        let s = r.student_for("splits").unwrap();
+        let e = ModelCard::read(r.weights(s)).unwrap().training_exposure();
+        assert!(e.starts_with("visual disturbances unseen"), "{e}");
+        assert!(e.contains("kept by clean laps"), "{e}");
         assert!(legacy_fixed_noise("x -- --state-noise 0.1"));
         assert!(!legacy_fixed_noise("x -- --state-noise 0 --seed 1"));
     }

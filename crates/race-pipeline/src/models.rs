@@ -9,7 +9,7 @@ use byol_encoder::Encoder;
 use policy_tcn::{MlpActorCritic, TcnStudent, VisionStudent};
 
 use crate::card::ModelCard;
-use crate::registry::Registry;
+use crate::registry::{Registry, StudentSet};
 
 /// A loaded vision student and where it came from.
 pub struct LoadedStudent {
@@ -75,11 +75,21 @@ pub fn student_from(registry: &Registry, path: &Path) -> Result<LoadedStudent> {
     })
 }
 
-/// The shipped student of `track` ([`student_from`]), `None` when none is
-/// registered.
+/// The shipped default student of `track` (the paper's protocol,
+/// [`student_from`]), `None` when none is registered.
 pub fn shipped_student(registry: &Registry, track: &str) -> Result<Option<LoadedStudent>> {
-    match shipped_student_path(registry, track) {
-        Some(p) => student_from(registry, &p).map(Some),
+    shipped_student_of(registry, track, StudentSet::Unseen)
+}
+
+/// The shipped student of `track` in `set` ([`student_from`]), `None` when
+/// none is registered.
+pub fn shipped_student_of(
+    registry: &Registry,
+    track: &str,
+    set: StudentSet,
+) -> Result<Option<LoadedStudent>> {
+    match registry.student_of(track, set) {
+        Some(e) => student_from(registry, &registry.weights(e)).map(Some),
         None => Ok(None),
     }
 }
@@ -127,11 +137,27 @@ mod tests {
     #[test]
     fn the_shipped_students_load_with_their_parents() {
         let r = Registry::shipped().unwrap();
-        let s = shipped_student(&r, "circle").unwrap().unwrap();
-        assert!(s.encoder_path.is_file());
-        assert!(s.describe().contains("encoder-dist"), "{}", s.describe());
-        let (t, _) = teacher_model_of(&r, &s.path).unwrap();
-        assert_eq!(t, shipped_teacher_path(&r, "circle").unwrap());
+        for track in ["circle", "figure8", "splits"] {
+            // The default saw no test disturbance: the clean-image encoder.
+            let s = shipped_student(&r, track).unwrap().unwrap();
+            assert!(s.encoder_path.is_file());
+            assert_eq!(s.encoder_path, r.resolve("encoder"), "{}", s.describe());
+            let exposure = s.card.training_exposure();
+            assert!(
+                exposure.contains("visual disturbances unseen"),
+                "{exposure}"
+            );
+            let (t, _) = teacher_model_of(&r, &s.path).unwrap();
+            assert_eq!(t, shipped_teacher_path(&r, track).unwrap());
+            // The second set saw them and says so.
+            let seen = shipped_student_of(&r, track, StudentSet::Seen)
+                .unwrap()
+                .unwrap();
+            let exposure = seen.card.training_exposure();
+            assert!(exposure.contains("visual disturbances seen"), "{exposure}");
+            let (t, _) = teacher_model_of(&r, &seen.path).unwrap();
+            assert_eq!(t, shipped_teacher_path(&r, track).unwrap());
+        }
         assert!(shipped_student(&r, "nowhere").unwrap().is_none());
     }
 

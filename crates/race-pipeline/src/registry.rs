@@ -66,13 +66,42 @@ pub struct Entry {
     pub description: String,
 }
 
+/// Which of a track's shipped students: what it saw of the tables' test
+/// disturbances in training.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum StudentSet {
+    /// The paper's protocol, the default: no blue boxes, random objects,
+    /// brightness or hue change in training or model selection
+    /// (`tracks.<t>.student`).
+    #[default]
+    Unseen,
+    /// Domain-randomised training with the test disturbances' kinds at other
+    /// placements and levels (`tracks.<t>.student_seen`).
+    Seen,
+}
+
+impl StudentSet {
+    /// `unseen` or `seen`, as files and tables name the set.
+    pub fn label(self) -> &'static str {
+        match self {
+            StudentSet::Unseen => "unseen",
+            StudentSet::Seen => "seen",
+        }
+    }
+}
+
 /// The default models of one track.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrackModels {
-    /// The vision student `race` flies by default.
+    /// The vision student `race` flies and `reproduce` tables by default:
+    /// trained under the paper's protocol, no test disturbance seen.
     #[serde(default)]
     pub student: Option<String>,
+    /// The student trained with the test disturbances' kinds in its
+    /// rollouts ("disturbances seen"), tabled apart (`reproduce --seen`).
+    #[serde(default)]
+    pub student_seen: Option<String>,
     /// The teacher `race --policy teacher` flies and the track's other
     /// programs use.
     #[serde(default)]
@@ -206,6 +235,7 @@ impl Registry {
         for (track, m) in &file.tracks {
             for (field, name, kind) in [
                 ("student", &m.student, ModelKind::Student),
+                ("student_seen", &m.student_seen, ModelKind::Student),
                 ("teacher", &m.teacher, ModelKind::Teacher),
             ] {
                 let Some(name) = name else { continue };
@@ -275,9 +305,19 @@ impl Registry {
         normalize(&self.root.join(&entry.recipe))
     }
 
-    /// The default student of `track`, if one is shipped.
+    /// The default student of `track` (the paper's protocol), if one is
+    /// shipped.
     pub fn student_for(&self, track: &str) -> Option<&Entry> {
-        let name = self.tracks.get(track)?.student.as_deref()?;
+        self.student_of(track, StudentSet::Unseen)
+    }
+
+    /// The student of `track` in `set`, if one is shipped.
+    pub fn student_of(&self, track: &str, set: StudentSet) -> Option<&Entry> {
+        let m = self.tracks.get(track)?;
+        let name = match set {
+            StudentSet::Unseen => m.student.as_deref(),
+            StudentSet::Seen => m.student_seen.as_deref(),
+        }?;
         self.entries.iter().find(|e| e.name == name)
     }
 
@@ -343,9 +383,16 @@ mod tests {
     fn the_shipped_index_resolves_every_track_default() {
         let r = Registry::shipped().unwrap();
         for track in ["circle", "figure8", "splits"] {
-            let s = r.student_for(track).unwrap();
-            assert_eq!(s.kind, ModelKind::Student);
-            assert!(r.weights(s).is_file());
+            for set in [StudentSet::Unseen, StudentSet::Seen] {
+                let s = r.student_of(track, set).unwrap();
+                assert_eq!(s.kind, ModelKind::Student);
+                assert_eq!(s.track.as_deref(), Some(track));
+                assert!(r.weights(s).is_file());
+            }
+            assert_ne!(
+                r.student_of(track, StudentSet::Unseen),
+                r.student_of(track, StudentSet::Seen)
+            );
             let t = r.teacher_for(track).unwrap();
             assert_eq!(t.track.as_deref(), Some(track));
             assert!(r.recipe(t).is_file());
@@ -406,6 +453,10 @@ description = "test"
             (
                 "schema_version = 1\n[tracks.circle]\nstudent = \"ghost\"\n",
                 "tracks.circle.student names `ghost`",
+            ),
+            (
+                "schema_version = 1\n[tracks.circle]\nstudent_seen = \"ghost\"\n",
+                "tracks.circle.student_seen names `ghost`",
             ),
         ];
         for (text, needle) in cases {

@@ -38,6 +38,14 @@
 //! `worst_placement`, each run's rate, the lap time over successful laps,
 //! the paper's value and whether the cell meets it.
 //!
+//! The tables' students are the paper's protocol: they saw none of the
+//! tested visual disturbances in training or model selection
+//! (`tracks.<t>.student` of the registry). [`TablesConfig::set`] =
+//! [`StudentSet::Seen`] (`reproduce --seen`) tables the domain-randomised
+//! students instead (`tracks.<t>.student_seen`), into
+//! `results/tables-seen.md|json` and `results/drift-seen.png`: the two
+//! sets are never mixed in one table.
+//!
 //! `--student PATH` (with a single `--tracks` entry) evaluates that
 //! checkpoint in place of the shipped student and writes
 //! `results/tables-<checkpoint name>.md|json` and its drift PNG instead,
@@ -54,10 +62,10 @@ use race_env::{EvalConfig, EvalReport, Policy, Track, evaluate_with_renderer};
 use serde::Serialize;
 
 use crate::manifest::{command_line, git_revision, renderer_label, write_json};
-use crate::models::{shipped_student, shipped_teacher_path, student_from};
+use crate::models::{shipped_student_of, shipped_teacher_path, student_from};
 use crate::optimal::{TimeOptimalRef, time_optimal_of};
 use crate::plot::{Panel, Series, line_panels};
-use crate::registry::Registry;
+use crate::registry::{Registry, StudentSet};
 
 #[derive(Serialize, Default)]
 struct TrackResults {
@@ -65,6 +73,9 @@ struct TrackResults {
     renderer: String,
     /// The student checkpoint evaluated, if any.
     student_path: Option<String>,
+    /// Which students: `unseen` (the paper's protocol, the registry's
+    /// default), `seen` (domain-randomised) or `custom` (`--student`).
+    student_set: String,
     /// What it saw in training of the tested disturbances
     /// (`race_pipeline::models::training_exposure`).
     student_training: Option<String>,
@@ -319,6 +330,30 @@ pub struct TablesConfig {
     pub table1_seeds: u64,
     /// A student checkpoint to evaluate in place of the shipped one (one track only).
     pub student: Option<PathBuf>,
+    /// Which shipped students to table: the paper's protocol (the default,
+    /// `results/tables.*`) or the disturbances-seen set
+    /// (`results/tables-seen.*`).
+    pub set: StudentSet,
+}
+
+/// The suffix of the output files: none for the paper-protocol students,
+/// `-seen` for the disturbances-seen set, `-<checkpoint stem>` for a custom
+/// student (which replaces the shipped set, so a set other than the
+/// default is an error).
+fn out_suffix(custom: Option<&std::path::Path>, set: StudentSet) -> Result<String> {
+    match (custom, set) {
+        (Some(p), StudentSet::Unseen) => Ok(format!(
+            "-{}",
+            p.file_stem().and_then(|s| s.to_str()).unwrap_or("student")
+        )),
+        (Some(p), set) => anyhow::bail!(
+            "a custom student ({}) replaces the shipped set: give it or the `{}` set, not both",
+            p.display(),
+            set.label()
+        ),
+        (None, StudentSet::Unseen) => Ok(String::new()),
+        (None, set) => Ok(format!("-{}", set.label())),
+    }
 }
 
 /// Runs the evaluation grid of `cfg` and writes `results/tables.md`,
@@ -351,13 +386,7 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
     if custom.is_some() && tracks.len() != 1 {
         anyhow::bail!("a custom student needs exactly one track, got {tracks:?}");
     }
-    let stem = custom.as_deref().map(|p| {
-        p.file_stem()
-            .and_then(|s| s.to_str())
-            .unwrap_or("student")
-            .to_string()
-    });
-    let suffix = stem.map_or(String::new(), |s| format!("-{s}"));
+    let suffix = out_suffix(custom.as_deref(), cfg.set)?;
     let (out_base, drift_png) = (
         format!("results/tables{suffix}"),
         format!("results/drift{suffix}.png"),
@@ -412,11 +441,16 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
         let mut res = TrackResults {
             renderer: renderer_label(&renderer),
             time_optimal: Some(time_optimal_of(&track)?),
+            student_set: if custom.is_some() {
+                "custom".into()
+            } else {
+                cfg.set.label().into()
+            },
             ..Default::default()
         };
         let loaded = match &custom {
             Some(p) => Some(student_from(registry, p)?),
-            None => shipped_student(registry, &track.name)?,
+            None => shipped_student_of(registry, &track.name, cfg.set)?,
         };
         let student_path = loaded.as_ref().map(|l| l.path.clone());
         if let Some(l) = &loaded {
@@ -498,6 +532,17 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
         md,
         "# Reproduced tables ({episodes} episodes per run; Table I pooled over {table1_seeds} start-jitter seeds, Tables II and III over {placements} runs{})\n",
         if quick { ", --quick" } else { "" }
+    )?;
+    writeln!(
+        md,
+        "Students: {}.\n",
+        match (&custom, cfg.set) {
+            (Some(p), _) => format!("the checkpoint `{}`", p.display()),
+            (None, StudentSet::Unseen) =>
+                "the paper's protocol, no tested visual disturbance seen in training or model selection (`tracks.<t>.student` of `models/index.toml`; the domain-randomised students are in `tables-seen.md`)".into(),
+            (None, StudentSet::Seen) =>
+                "domain-randomised, \"disturbances seen\": blue boxes, random objects, brightness and hue changes at other placements and levels than these tables' in training (`tracks.<t>.student_seen` of `models/index.toml`; the paper's protocol is in `tables.md`)".into(),
+        }
     )?;
     writeln!(
         md,
@@ -711,6 +756,24 @@ mod tests {
                 assert_ne!(starts[i], starts[j], "episodes {i} and {j}");
             }
         }
+    }
+
+    /// The two student sets never write the same files; a custom student
+    /// names its own.
+    #[test]
+    fn each_student_set_writes_its_own_tables() {
+        use std::path::Path;
+        assert_eq!(out_suffix(None, StudentSet::Unseen).unwrap(), "");
+        assert_eq!(out_suffix(None, StudentSet::Seen).unwrap(), "-seen");
+        let p = Path::new("runs/student-x.safetensors");
+        assert_eq!(
+            out_suffix(Some(p), StudentSet::Unseen).unwrap(),
+            "-student-x"
+        );
+        let e = out_suffix(Some(p), StudentSet::Seen)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("student-x") && e.contains("`seen`"), "{e}");
     }
 
     /// A cell pools its runs' episodes, with the Wilson interval of the

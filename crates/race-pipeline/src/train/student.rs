@@ -366,6 +366,7 @@ mod tests {
             }
             n += 1;
         }
-        assert_eq!(n, 3);
+        // Two per track: the paper's protocol and disturbances seen.
+        assert_eq!(n, 6);
     }
 }
