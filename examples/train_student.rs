@@ -1,7 +1,7 @@
 //! Distil the state-based teacher into the vision student (DAgger) from a
 //! recipe.
 //!
-//! `cargo run --release --example train_student -- --recipe student-circle [--rounds N] [--scene-prob 0 --select clean] [--out P] [--force]`
+//! `cargo run --release --example train_student -- --recipe student-circle-unseen [--rounds N] [--out P] [--force]`
 //!
 //! `--recipe` takes a recipe file (`configs/recipes/*.toml`) or a
 //! registered model's name (its recipe); every field can be overridden by
@@ -9,9 +9,10 @@
 //! `race_pipeline::train::student` (renderer in the loop, per-round
 //! evaluation and robustness probes; the kept round with its model card at
 //! `--out`, default `runs/<recipe>.safetensors`; CSV beside it). The
-//! shipped recipes show the student the test disturbances' kinds at other
-//! placements ("disturbances seen"); `--scene-prob 0 --select clean` keeps
-//! them unseen, as in the paper. A round takes about 3 min here.
+//! shipped default recipes `student-<track>-unseen` keep every tested
+//! disturbance out of training and model selection, as in the paper; the
+//! recipes `student-<track>` show the student the test disturbances' kinds
+//! at other placements ("disturbances seen"). A round takes 2–4 min here.
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
@@ -29,7 +30,7 @@ use race_pipeline::train::{default_out, log_path, student};
 #[derive(Parser)]
 struct Cli {
     /// Recipe file, or the name of a registered model (its recipe).
-    #[arg(long, default_value = "student-circle")]
+    #[arg(long, default_value = "student-circle-unseen")]
     recipe: String,
     /// Checkpoint to write (default `runs/<recipe>[-<track>].safetensors`).
     #[arg(long)]
