@@ -1,7 +1,7 @@
 //! Distil the state-based teacher into the vision student (DAgger) from a
 //! recipe.
 //!
-//! `cargo run --release --example train_student -- --recipe student-circle-unseen [--rounds N] [--out P] [--force]`
+//! `cargo run --release --example train_student -- --recipe student-circle-unseen [--rounds N] [--out P] [--force] [--save-rounds DIR]`
 //!
 //! `--recipe` takes a recipe file (`configs/recipes/*.toml`) or a
 //! registered model's name (its recipe); every field can be overridden by
@@ -38,6 +38,10 @@ struct Cli {
     /// Overwrite an existing checkpoint.
     #[arg(long)]
     force: bool,
+    /// Also write every round's weights and card to this directory
+    /// (`round-<r>.safetensors`), to compare selection rules afterwards.
+    #[arg(long)]
+    save_rounds: Option<PathBuf>,
     #[command(flatten)]
     overrides: StudentOverrides,
 }
@@ -52,7 +56,13 @@ fn main() -> Result<()> {
         .unwrap_or_else(|| default_out(&file, cli.overrides.track.as_deref()));
     race_pipeline::cli::check_checkpoint_out(&out, cli.force)?;
     println!("recipe {} -> {}", file.display(), out.display());
-    let o = student::train(&recipe, &registry, &out, &log_path(&out))?;
+    let o = student::train(
+        &recipe,
+        &registry,
+        &out,
+        &log_path(&out),
+        cli.save_rounds.as_deref(),
+    )?;
     if let Some(r) = o.best {
         println!("best round {} -> {}", o.best_round, out.display());
         println!("{}\n{}", EvalReport::markdown_header(), r.markdown_row());

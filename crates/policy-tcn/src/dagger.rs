@@ -879,32 +879,47 @@ impl RolloutPilot<'_> {
 /// step `step` in place (cutouts redrawn per
 /// [`DaggerConfig::cutout_period_steps`]).
 fn augment_images(cfg: &DaggerConfig, images: &mut ImageBatch, aug: &[Option<u64>], step: usize) {
+    let len = images.height * images.width * 3;
     let (h, w) = (images.height, images.width);
-    let len = h * w * 3;
-    let period = cfg.cutout_period_steps;
     for (i, seed) in aug.iter().enumerate() {
         let Some(seed) = *seed else { continue };
         let px = &mut images.data[i * len..(i + 1) * len];
-        let f: Vec<f32> = px.iter().map(|&b| b as f32 / 255.0).collect();
-        // A fresh, reproducible cutout seed per period of the episode.
-        let out = match step.checked_div(period) {
-            None => byol_encoder::augment_batch(&f, 1, h, w, &cfg.augment, seed),
-            Some(k) => {
-                let conv = byol_encoder::AugmentConfig {
-                    cutout_prob: 0.0,
-                    ..cfg.augment
-                };
-                let cut = byol_encoder::AugmentConfig {
-                    random_conv_prob: 0.0,
-                    ..cfg.augment
-                };
-                let once = byol_encoder::augment_batch(&f, 1, h, w, &conv, seed);
-                let period_seed = seed ^ (k as u64 + 1).wrapping_mul(0xD1B5_4A32_D192_ED03);
-                byol_encoder::augment_batch(&once, 1, h, w, &cut, period_seed)
-            }
-        };
-        for (d, v) in px.iter_mut().zip(out) {
-            *d = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+        augment_frame(&cfg.augment, cfg.cutout_period_steps, px, h, w, seed, step);
+    }
+}
+
+/// Applies one episode's augmentation (seed `seed`) to its `h × w` RGB
+/// frame of control step `step` in place: with `period > 0` the random
+/// convolution is fixed for the episode and the cutout-color rectangles are
+/// redrawn every `period` steps; with 0 one draw of both per episode.
+pub(crate) fn augment_frame(
+    augment: &byol_encoder::AugmentConfig,
+    period: usize,
+    px: &mut [u8],
+    h: usize,
+    w: usize,
+    seed: u64,
+    step: usize,
+) {
+    let f: Vec<f32> = px.iter().map(|&b| b as f32 / 255.0).collect();
+    // A fresh, reproducible cutout seed per period of the episode.
+    let out = match step.checked_div(period) {
+        None => byol_encoder::augment_batch(&f, 1, h, w, augment, seed),
+        Some(k) => {
+            let conv = byol_encoder::AugmentConfig {
+                cutout_prob: 0.0,
+                ..*augment
+            };
+            let cut = byol_encoder::AugmentConfig {
+                random_conv_prob: 0.0,
+                ..*augment
+            };
+            let once = byol_encoder::augment_batch(&f, 1, h, w, &conv, seed);
+            let period_seed = seed ^ (k as u64 + 1).wrapping_mul(0xD1B5_4A32_D192_ED03);
+            byol_encoder::augment_batch(&once, 1, h, w, &cut, period_seed)
         }
+    };
+    for (d, v) in px.iter_mut().zip(out) {
+        *d = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
     }
 }

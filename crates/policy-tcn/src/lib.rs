@@ -12,5 +12,5 @@ pub use dagger::{Dagger, DaggerConfig, RoundStats, SceneRandomization};
 pub use error::{PolicyError, Result};
 pub use mlp::{Activation, ActorCriticOutput, MlpActorCritic, MlpConfig};
 pub use normalizer::RunningNorm;
-pub use student::VisionStudent;
+pub use student::{AugmentedViews, VisionStudent};
 pub use tcn::{StepHistory, StudentOutput, TcnConfig, TcnStudent, imitation_loss};

@@ -1,9 +1,11 @@
 //! The vision student as a [`race_env::Policy`]: frozen image encoder →
 //! per-env history of `[z_t, s̄_t]` → TCN → action.
 
-use byol_encoder::Encoder;
+use byol_encoder::{AugmentConfig, Encoder};
 use gate_render::ImageBatch;
 use race_env::{Policy, PolicyInput, RaceError, STUDENT_STATE_DIM};
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
 
 use crate::error::{PolicyError, Result};
 use crate::tcn::{StepHistory, TcnStudent};
@@ -168,5 +170,181 @@ impl Policy for VisionStudent {
 
     fn reset(&mut self, env: usize) {
         self.reset_env(env);
+    }
+}
+
+/// A [`VisionStudent`] that sees every frame through the encoder's
+/// training augmentations (random convolution, cutout-color), one draw per
+/// episode as in DAgger's augmented rollouts
+/// ([`crate::DaggerConfig::augment_prob`]): with `cutout_period_steps > 0`
+/// the random convolution is fixed for the episode and the rectangles are
+/// redrawn every that many control steps.
+///
+/// Flown through `race_env::evaluate`, it scores a student on views it was
+/// trained to tolerate and not on any test disturbance (blue boxes, random
+/// objects, brightness, hue), so it can select among training rounds
+/// without looking at the test set. Seeded: each episode's draw comes from
+/// `seed` and the order of the episodes' resets.
+pub struct AugmentedViews<'a> {
+    student: &'a mut VisionStudent,
+    augment: AugmentConfig,
+    cutout_period_steps: usize,
+    rng: SmallRng,
+    /// Per env: its episode's augmentation seed and control step.
+    episodes: Vec<(u64, usize)>,
+    images: ImageBatch,
+}
+
+impl std::fmt::Debug for AugmentedViews<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AugmentedViews")
+            .field("augment", &self.augment)
+            .field("cutout_period_steps", &self.cutout_period_steps)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'a> AugmentedViews<'a> {
+    /// Wraps `student`; every episode is augmented with `augment`.
+    pub fn new(
+        student: &'a mut VisionStudent,
+        augment: AugmentConfig,
+        cutout_period_steps: usize,
+        seed: u64,
+    ) -> Self {
+        Self {
+            student,
+            augment,
+            cutout_period_steps,
+            rng: SmallRng::seed_from_u64(seed ^ 0xa06_7e57_5eed),
+            episodes: Vec::new(),
+            images: ImageBatch::default(),
+        }
+    }
+
+    fn ensure_envs(&mut self, n: usize) {
+        while self.episodes.len() < n {
+            let seed = self.rng.random();
+            self.episodes.push((seed, 0));
+        }
+    }
+}
+
+impl Policy for AugmentedViews<'_> {
+    fn name(&self) -> String {
+        format!("{} (augmented views)", self.student.name())
+    }
+
+    fn needs_images(&self) -> bool {
+        true
+    }
+
+    fn act(&mut self, input: &PolicyInput<'_>, actions: &mut [f32]) -> race_env::Result<()> {
+        let images = input.images.ok_or_else(|| RaceError::Policy {
+            policy: self.name(),
+            message: "needs camera images".into(),
+        })?;
+        self.ensure_envs(input.n);
+        self.images.clone_from(images);
+        let (h, w) = (images.height, images.width);
+        let len = h * w * 3;
+        for (i, (seed, step)) in self.episodes.iter_mut().take(input.n).enumerate() {
+            let px = &mut self.images.data[i * len..(i + 1) * len];
+            crate::dagger::augment_frame(
+                &self.augment,
+                self.cutout_period_steps,
+                px,
+                h,
+                w,
+                *seed,
+                *step,
+            );
+            *step += 1;
+        }
+        let seen = PolicyInput {
+            images: Some(&self.images),
+            ..*input
+        };
+        self.student.act(&seen, actions)
+    }
+
+    fn reset(&mut self, env: usize) {
+        self.ensure_envs(env + 1);
+        self.episodes[env] = (self.rng.random(), 0);
+        self.student.reset_env(env);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::TcnConfig;
+    use byol_encoder::EncoderConfig;
+    use race_env::TEACHER_OBS_DIM;
+
+    fn student() -> VisionStudent {
+        let encoder = Encoder::new(EncoderConfig::default(), 0).unwrap();
+        let tcn = TcnStudent::new(
+            TcnConfig {
+                embedding_dim: encoder.config().embedding_dim(),
+                state_dim: STUDENT_STATE_DIM,
+                ..Default::default()
+            },
+            0,
+        )
+        .unwrap();
+        VisionStudent::new(tcn, encoder).unwrap()
+    }
+
+    /// Actions of one step from a fresh history, for two envs seeing a
+    /// textured frame each.
+    fn act(policy: &mut dyn Policy) -> Vec<f32> {
+        let s = EncoderConfig::default().image_size;
+        let mut images = ImageBatch::zeros(2, s, s);
+        for (k, p) in images.data.iter_mut().enumerate() {
+            *p = ((k * 37) % 251) as u8;
+        }
+        let teacher = vec![0.0; 2 * TEACHER_OBS_DIM];
+        let state = vec![0.1; 2 * STUDENT_STATE_DIM];
+        let input = PolicyInput {
+            n: 2,
+            teacher_obs: &teacher,
+            student_state: &state,
+            images: Some(&images),
+            privileged: &[],
+        };
+        let mut a = vec![0.0; 8];
+        policy.reset(0);
+        policy.reset(1);
+        policy.act(&input, &mut a).unwrap();
+        a
+    }
+
+    #[test]
+    fn augmented_views_change_what_the_student_sees_reproducibly() {
+        let always = AugmentConfig {
+            random_conv_prob: 1.0,
+            cutout_prob: 1.0,
+            ..Default::default()
+        };
+        let mut plain = student();
+        let clean = act(&mut plain);
+        let mut s = student();
+        let first = act(&mut AugmentedViews::new(&mut s, always, 10, 3));
+        let mut s = student();
+        let again = act(&mut AugmentedViews::new(&mut s, always, 10, 3));
+        let mut s = student();
+        let other = act(&mut AugmentedViews::new(&mut s, always, 10, 4));
+        assert_eq!(first, again, "same seed, same views");
+        assert_ne!(first, clean, "the views are augmented");
+        assert_ne!(first, other, "another seed, other views");
+        // Nothing to draw: the student sees the clean frames.
+        let never = AugmentConfig {
+            random_conv_prob: 0.0,
+            cutout_prob: 0.0,
+            ..Default::default()
+        };
+        let mut s = student();
+        assert_eq!(act(&mut AugmentedViews::new(&mut s, never, 10, 3)), clean);
     }
 }

@@ -530,6 +530,7 @@ impl ModelCard {
         let select = match (s.select.as_str(), hue) {
             ("robust", true) => "round kept with distractor, noise and hue probes",
             ("robust", false) => "round kept with distractor and noise probes",
+            ("augmented", _) => "round kept by clean laps, then laps on augmented views",
             _ => "round kept by clean laps",
         };
         format!("{visual}; {noise}; {select}")

@@ -159,6 +159,22 @@ pub enum Select {
     Robust,
     /// Most clean successes, then the fastest clean lap.
     Clean,
+    /// Most clean successes, then most successes on augmented views (the
+    /// training augmentations, random convolution and cutout-color, over
+    /// 30 more episodes at held-out seeds), then the lap: no test
+    /// disturbance takes part, as the paper's protocol asks.
+    Augmented,
+}
+
+impl Select {
+    /// The recipe's spelling (`robust`, `clean`, `augmented`).
+    pub fn label(self) -> &'static str {
+        match self {
+            Select::Robust => "robust",
+            Select::Clean => "clean",
+            Select::Augmented => "augmented",
+        }
+    }
 }
 
 /// Declares a recipe struct (serde, every field required unless listed as

@@ -9,16 +9,18 @@
 //! action and latent, aggregates and retrains the TCN with `L_A + λ·L_E`
 //! (`policy_tcn::Dagger`). After every round the student flies the
 //! evaluation protocol (10 episodes, seeds `seed + 1000`, never the
-//! tables'), and with `select = robust` the probes of [`probe_configs`];
-//! the best round is kept with its [`ModelCard`].
+//! tables'), and with `select = robust` the probes of [`probe_configs`],
+//! with `select = augmented` the student on augmented views
+//! ([`augmented_probe_configs`], [`policy_tcn::AugmentedViews`]); the best
+//! round is kept with its [`ModelCard`].
 //!
 //! Domain randomisation (`policy_tcn::SceneRandomization`, a positive
 //! `scene_prob`) shows the student blue boxes, random objects, brightness
 //! and hue changes at other placements and levels than the tables': a
 //! recipe with it is labelled "disturbances seen". `scene_prob = 0` with
-//! `select = clean` keeps every test disturbance out of training and model
-//! selection, as in the paper (state noise is still seen unless
-//! `noise_prob = 0`).
+//! `select = clean` or `select = augmented` keeps every test disturbance
+//! out of training and model selection, as in the paper (state noise is
+//! still seen unless `noise_prob = 0`).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -29,7 +31,8 @@ use byol_encoder::Encoder;
 use gate_render::{Renderer, RendererConfig};
 use indicatif::ProgressBar;
 use policy_tcn::{
-    Dagger, DaggerConfig, MlpActorCritic, SceneRandomization, TcnConfig, TcnStudent, VisionStudent,
+    AugmentedViews, Dagger, DaggerConfig, MlpActorCritic, SceneRandomization, TcnConfig,
+    TcnStudent, VisionStudent,
 };
 use race_env::{EnvConfig, EvalConfig, EvalReport, Track, evaluate_with_renderer};
 
@@ -71,6 +74,20 @@ pub fn probe_configs(base: &EvalConfig, hue: Option<f32>, box_placements: u64) -
     probes
 }
 
+/// The augmented-view probes run after every round with `select =
+/// augmented`: three clean evaluations (10 episodes each, start seeds
+/// `base.seed + 1000 + k`, none of them the tables') in which the student
+/// sees every frame through the recipe's augmentations, seeded per probe.
+pub fn augmented_probe_configs(base: &EvalConfig) -> Vec<EvalConfig> {
+    (0..3)
+        .map(|k| {
+            let mut p = base.clone();
+            p.seed = base.seed + 1000 + k;
+            p
+        })
+        .collect()
+}
+
 /// Everything a student run is built from, derived from its recipe.
 pub struct StudentSetup {
     /// The track.
@@ -91,6 +108,9 @@ pub struct StudentSetup {
     pub eval: EvalConfig,
     /// The per-round probes (empty with `select = clean`).
     pub probes: Vec<EvalConfig>,
+    /// Whether the probes are flown on augmented views (`select =
+    /// augmented`) rather than on the scene they describe.
+    pub augmented_probes: bool,
 }
 
 /// Derives DAgger's, the TCN's, the env's and the evaluations' settings
@@ -154,6 +174,7 @@ pub fn setup(recipe: &StudentRecipe, registry: &Registry) -> Result<StudentSetup
     eval.seed = recipe.seed + 1000;
     let probes = match recipe.select {
         Select::Robust => probe_configs(&eval, recipe.hue_probe, recipe.box_placements),
+        Select::Augmented => augmented_probe_configs(&eval),
         Select::Clean => Vec::new(),
     };
     Ok(StudentSetup {
@@ -166,6 +187,7 @@ pub fn setup(recipe: &StudentRecipe, registry: &Registry) -> Result<StudentSetup
         env,
         eval,
         probes,
+        augmented_probes: recipe.select == Select::Augmented,
     })
 }
 
@@ -178,12 +200,15 @@ pub struct StudentOutcome {
 }
 
 /// Runs DAgger from `recipe`, keeping the best round at `out` (weights +
-/// card) and per-round metrics in `csv`.
+/// card) and per-round metrics in `csv`; with `rounds_dir`, every round's
+/// weights and card too, as `<rounds_dir>/round-<r>.safetensors` (to
+/// compare selection rules after the fact).
 pub fn train(
     recipe: &StudentRecipe,
     registry: &Registry,
     out: &Path,
     csv: &Path,
+    rounds_dir: Option<&Path>,
 ) -> Result<StudentOutcome> {
     let s = setup(recipe, registry)?;
     let teacher = MlpActorCritic::load(&s.teacher_path)?;
@@ -220,11 +245,20 @@ pub fn train(
     for r in 0..recipe.rounds {
         let st = dagger.round(&mut student, &teacher, &mut renderer)?;
         let report = evaluate_with_renderer(&mut student, &s.eval, Some(&mut renderer))?;
-        let probe_reports = s
-            .probes
-            .iter()
-            .map(|p| evaluate_with_renderer(&mut student, p, Some(&mut renderer)))
-            .collect::<race_env::Result<Vec<_>>>()?;
+        let mut probe_reports = Vec::with_capacity(s.probes.len());
+        for p in &s.probes {
+            probe_reports.push(if s.augmented_probes {
+                let mut views = AugmentedViews::new(
+                    &mut student,
+                    s.dagger.augment,
+                    s.dagger.cutout_period_steps,
+                    p.seed,
+                );
+                evaluate_with_renderer(&mut views, p, Some(&mut renderer))?
+            } else {
+                evaluate_with_renderer(&mut student, p, Some(&mut renderer))?
+            });
+        }
         let probe_ok: usize = probe_reports.iter().map(|p| p.successes).sum();
         writeln!(
             log,
@@ -271,16 +305,15 @@ pub fn train(
         }
         bar.inc(1);
         all.push(st);
-        // Clean successes first; with robust selection then the probes'
-        // successes; then the clean lap time.
+        // Clean successes first; with robust or augmented selection then
+        // the probes' successes; then the clean lap time.
         let better = match &best {
             None => true,
             Some((b, bp)) if report.successes != b.successes => report.successes > b.successes,
             Some((_, bp)) if probe_ok != *bp => probe_ok > *bp,
             Some((b, _)) => report.better_than(Some(b)),
         };
-        if better {
-            best_round = r;
+        if better || rounds_dir.is_some() {
             let card = ModelCard {
                 schema_version: crate::card::CARD_SCHEMA_VERSION,
                 kind: ModelKind::Student,
@@ -302,19 +335,27 @@ pub fn train(
                 probes: probe_reports.clone(),
                 details: CardDetails::Student(StudentDetails {
                     rounds_done: r + 1,
-                    best_round,
-                    select: match recipe.select {
-                        Select::Robust => "robust".into(),
-                        Select::Clean => "clean".into(),
-                    },
+                    // The round these weights are from.
+                    best_round: r,
+                    select: recipe.select.label().into(),
                     dagger: s.dagger.clone(),
                     student: s.tcn.clone(),
                     rounds: all.clone(),
                 }),
             };
             // Weights, configuration and card in one file, written as one unit.
-            student.tcn.save_with_card(out, Some(&card.to_json()))?;
-            best = Some((report, probe_ok));
+            let card = card.to_json();
+            if let Some(dir) = rounds_dir {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+                let p = dir.join(format!("round-{r}.safetensors"));
+                student.tcn.save_with_card(&p, Some(&card))?;
+            }
+            if better {
+                best_round = r;
+                student.tcn.save_with_card(out, Some(&card))?;
+                best = Some((report, probe_ok));
+            }
         }
     }
     bar.finish();
@@ -368,5 +409,51 @@ mod tests {
         }
         // Two per track: the paper's protocol and disturbances seen.
         assert_eq!(n, 6);
+    }
+
+    /// `select = augmented` probes the clean scene (no test disturbance)
+    /// on augmented views, at start seeds neither the per-round evaluation
+    /// nor the tables use.
+    #[test]
+    fn augmented_selection_probes_clean_scenes_at_held_out_seeds() {
+        let r = Registry::shipped().unwrap();
+        let over = StudentOverrides {
+            select: Some(Select::Augmented),
+            ..Default::default()
+        };
+        let recipe: StudentRecipe = load(
+            Path::new(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../../configs/recipes/student-circle-unseen.toml"
+            )),
+            &over,
+        )
+        .unwrap();
+        let s = setup(&recipe, &r).unwrap();
+        assert!(s.augmented_probes);
+        assert_eq!(s.probes.len(), 3);
+        let mut seeds: Vec<u64> = s.probes.iter().map(|p| p.seed).collect();
+        seeds.dedup();
+        assert_eq!(seeds.len(), 3);
+        for p in &s.probes {
+            assert!(p.seed >= 2000 && p.seed != s.eval.seed, "{}", p.seed);
+            assert_eq!(p.distractors.blue_boxes + p.distractors.random_objects, 0);
+            assert_eq!(p.render.hue_shift, 0.0);
+            assert_eq!(p.render.brightness, s.eval.render.brightness);
+            assert_eq!(p.env.disturbances.state_noise_std, 0.0);
+        }
+        let clean = setup(
+            &load(
+                Path::new(concat!(
+                    env!("CARGO_MANIFEST_DIR"),
+                    "/../../configs/recipes/student-circle-unseen.toml"
+                )),
+                &StudentOverrides::default(),
+            )
+            .unwrap(),
+            &r,
+        )
+        .unwrap();
+        assert!(!clean.augmented_probes && clean.probes.is_empty());
     }
 }
