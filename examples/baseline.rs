@@ -28,6 +28,7 @@ struct Cli {
 }
 
 fn main() -> Result<()> {
+    race_pipeline::cli::init_threads();
     let cli = Cli::parse();
     let track = Track::load(&cli.track)?;
     let mut cfg = EvalConfig::for_track(track.clone());

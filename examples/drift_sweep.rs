@@ -60,6 +60,7 @@ struct Cli {
 }
 
 fn main() -> Result<()> {
+    race_pipeline::cli::init_threads();
     let cli = Cli::parse();
     let track = Track::load(&cli.track)?;
     let (episodes, seed, levels) = (cli.episodes, cli.seed, cli.levels);

@@ -35,6 +35,7 @@ struct Cli {
 }
 
 fn main() -> Result<()> {
+    race_pipeline::cli::init_threads();
     let cli = Cli::parse();
     let registry = Registry::shipped()?;
     let file = recipe_path(&cli.recipe, &registry)?;

@@ -23,5 +23,6 @@ struct Cli {
 }
 
 fn main() -> Result<()> {
+    race_pipeline::cli::init_threads();
     run(&Cli::parse().args, &Registry::shipped()?)
 }

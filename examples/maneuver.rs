@@ -24,5 +24,6 @@ struct Cli {
 }
 
 fn main() -> Result<()> {
+    race_pipeline::cli::init_threads();
     race_pipeline::maneuver::run(&Cli::parse().airframe)
 }

@@ -80,6 +80,7 @@ struct Cli {
 }
 
 fn main() -> Result<()> {
+    race_pipeline::cli::init_threads();
     let cli = Cli::parse();
     let registry = Registry::shipped()?;
     let track = Track::load(&cli.track)?;

@@ -31,6 +31,7 @@ struct Cli {
 }
 
 fn main() -> Result<()> {
+    race_pipeline::cli::init_threads();
     let cli = Cli::parse();
     let out = cli.out;
     let track_def = race_env::Track::load(&cli.track)?;

@@ -51,6 +51,7 @@ struct Cli {
 }
 
 fn main() -> Result<()> {
+    race_pipeline::cli::init_threads();
     let cli = Cli::parse();
     let cfg = TablesConfig {
         tracks: cli.tracks,

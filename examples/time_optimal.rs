@@ -57,6 +57,7 @@ enum Init {
 }
 
 fn main() -> Result<()> {
+    race_pipeline::cli::init_threads();
     let args = Args::parse();
     let track = Track::load(&args.track)?;
     let params = if args.airframe.ends_with(".toml") {

@@ -32,6 +32,7 @@ struct Cli {
 }
 
 fn main() -> Result<()> {
+    race_pipeline::cli::init_threads();
     let cli = Cli::parse();
     let (n, steps) = (cli.envs, cli.steps);
     // The shipped encoder (a fresh one of the same shape if absent).

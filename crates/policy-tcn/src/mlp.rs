@@ -16,7 +16,7 @@
 use std::path::Path;
 
 use candle_core::{DType, Device, Tensor, Var};
-use candle_nn::{Linear, Module, VarBuilder, VarMap};
+use candle_nn::{Linear, VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{PolicyError, Result};
@@ -262,9 +262,9 @@ impl MlpActorCritic {
     /// Forward pass on normalised inputs `[B, obs_dim]`.
     pub fn forward(&self, x: &Tensor) -> Result<ActorCriticOutput> {
         let h = ppo::trunk_forward(&self.actor, self.cfg.activation, x)?;
-        let mean = self.mean_head.forward(&h)?;
+        let mean = ppo::fused::linear(&self.mean_head, None, &h)?;
         let v = ppo::trunk_forward(&self.critic, self.cfg.activation, x)?;
-        let value = self.value_head.forward(&v)?.squeeze(1)?;
+        let value = ppo::fused::linear(&self.value_head, None, &v)?.squeeze(1)?;
         Ok(ActorCriticOutput {
             mean,
             value,

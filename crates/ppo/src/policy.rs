@@ -4,7 +4,7 @@
 //! entropy) serve other networks.
 
 use candle_core::{DType, Device, Tensor, Var};
-use candle_nn::{Linear, Module, VarBuilder, VarMap};
+use candle_nn::{Linear, VarBuilder, VarMap};
 use learn_core::BoxSpace;
 use rand::SeedableRng;
 use rand::rngs::SmallRng;
@@ -176,11 +176,12 @@ pub fn seeded_trunk(
     Ok(layers)
 }
 
-/// `x` through `layers`, each followed by `act` (a trunk's forward pass).
+/// `x` through `layers`, each followed by `act` (a trunk's forward pass;
+/// ReLU layers run the fused [`crate::fused::linear`]).
 pub fn trunk_forward(layers: &[Linear], act: Activation, x: &Tensor) -> Result<Tensor> {
     let mut h = x.clone();
     for l in layers {
-        h = act.apply(&l.forward(&h)?)?;
+        h = crate::fused::linear(l, Some(act), &h)?;
     }
     Ok(h)
 }
@@ -338,8 +339,8 @@ impl ActorCritic for MlpPolicy {
         let h = trunk_forward(&self.actor, self.cfg.activation, x)?;
         let v = trunk_forward(&self.critic, self.cfg.activation, x)?;
         Ok((
-            self.mean_head.forward(&h)?,
-            self.value_head.forward(&v)?.squeeze(1)?,
+            crate::fused::linear(&self.mean_head, None, &h)?,
+            crate::fused::linear(&self.value_head, None, &v)?.squeeze(1)?,
         ))
     }
 

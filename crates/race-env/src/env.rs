@@ -135,6 +135,11 @@ pub struct RewardConfig {
     /// Weight of the perception-aware term `exp(−‖p_c‖ − ‖ṗ_c‖)` per step;
     /// 0 switches it off (default: 0.005; at 0.02, hovering in front of a gate and looking at it out-earned racing through it in PPO training).
     pub perception: f32,
+    /// Coefficient `k` of the image velocity in the perception term's
+    /// exponent, `exp(−‖p_c‖ − k·‖ṗ_c‖)`: 1 is the paper's form; at racing
+    /// speed the gate's image moves fast enough to drive it to 0, so 0
+    /// rewards where the gate is in the image alone (default: 1.0).
+    pub perception_velocity: f32,
     /// Weight of the body-rate penalty `‖ω‖²` per step (default: 0.0005).
     pub body_rate: f32,
     /// Penalty for a crash (default: 5.0).
@@ -149,6 +154,7 @@ impl Default for RewardConfig {
             progress_mode: ProgressMode::CenterLine,
             progress: 1.0,
             perception: 0.005,
+            perception_velocity: 1.0,
             body_rate: 0.0005,
             crash: 5.0,
             gate: 1.0,
@@ -895,7 +901,8 @@ impl Shared {
                     .prev_pc
                     .map_or(Vec2::ZERO, |prev| (pc - prev) / cfg.dt_s as f32);
                 if cfg.reward.perception != 0.0 {
-                    terms.perception = cfg.reward.perception * (-pc.length() - vel.length()).exp();
+                    terms.perception = cfg.reward.perception
+                        * (-pc.length() - cfg.reward.perception_velocity * vel.length()).exp();
                 }
                 e.prev_pc = Some(pc);
             } else {

@@ -66,6 +66,7 @@ fn gate_distance_progress_still_points_at_the_gate_after_an_overshoot() {
         body_rate: 0.0,
         crash: 0.0,
         gate: 0.0,
+        ..RewardConfig::default()
     };
     // On the centre line both modes agree.
     let mut env = env_with(cfg(ProgressMode::GateDistance));
@@ -102,6 +103,7 @@ fn reference_progress_follows_the_reference_path_not_the_gate_centres() {
         body_rate: 0.0,
         crash: 0.0,
         gate: 0.0,
+        ..RewardConfig::default()
     };
     // Without a path the env refuses the mode, naming the field.
     let track = env_with(RewardConfig::default()).config().track.clone();
@@ -166,6 +168,47 @@ fn perception_term_rewards_looking_at_the_gate() {
     let behind = reward_moving(&mut env, 0.0, std::f64::consts::PI);
     assert!(facing > 0.3 && facing <= 1.0, "facing {facing}");
     assert_eq!(behind, 0.0);
+}
+
+#[test]
+fn perception_velocity_scales_the_image_motion_penalty() {
+    let cfg = |k| RewardConfig {
+        progress: 0.0,
+        perception: 1.0,
+        perception_velocity: k,
+        body_rate: 0.0,
+        crash: 0.0,
+        gate: 0.0,
+        ..RewardConfig::default()
+    };
+    // Six steps facing the gate while commanding a yaw rate: the last
+    // step's reward, with the gate's image moving (or not) between steps.
+    let last_reward = |k, yaw_rate: f32| {
+        let mut env = env_with(cfg(k));
+        let st = env.model().hover_state(DVec3::new(-2.0, 0.0, 2.0), 0.0);
+        env.set_state(0, st).expect("test step");
+        let a = env.action_mapping().to_action(9.81, [0.0, 0.0, yaw_rate]);
+        let mut out = StepBuffers::new(1, env.obs_dim());
+        for _ in 0..6 {
+            env.step(&a, &mut out).expect("test step");
+        }
+        out.rewards[0]
+    };
+    let (still0, still1) = (last_reward(0.0, 0.0), last_reward(1.0, 0.0));
+    let (turn0, turn1) = (last_reward(0.0, 3.0), last_reward(1.0, 3.0));
+    assert!(still1 > 0.3, "hovering, facing the gate: {still1}");
+    assert!(
+        still1 > 0.95 * still0,
+        "a still image is barely penalised: k = 1 {still1} vs k = 0 {still0}"
+    );
+    assert!(
+        turn0 > 0.3,
+        "k = 0 rewards the image position alone: {turn0}"
+    );
+    assert!(
+        turn1 < 0.5 * turn0,
+        "turning, the image moves: k = 1 {turn1} vs k = 0 {turn0}"
+    );
 }
 
 #[test]

@@ -3,6 +3,47 @@
 
 use anyhow::{Context, Result, bail};
 
+/// Fixes the thread counts candle reads from the environment, when they
+/// are unset and the process has a single thread (call it first in `main`):
+/// `RAYON_NUM_THREADS` to the available parallelism (rayon's own default,
+/// so its pool does not change) and `CANDLE_NUM_THREADS` to 1, what
+/// `cargo run` sets from `.cargo/config.toml`, so a binary started
+/// directly runs as under `cargo run`.
+///
+/// Without `RAYON_NUM_THREADS`, candle 0.11 derives the GEMM thread count
+/// from `/proc/cpuinfo` on every matrix product: in the teacher's PPO
+/// rollout (six small products per step) that read cost a third of the
+/// rollout's time (measured 216 k against 341 k env steps/s). The counts
+/// do not change results: seeded runs are the same for any thread count.
+///
+/// Elsewhere than on Linux, or with other threads already running
+/// (setting the environment would then race with their reads), it does
+/// nothing.
+pub fn init_threads() {
+    #[cfg(target_os = "linux")]
+    {
+        let single_threaded =
+            std::fs::read_dir("/proc/self/task").is_ok_and(|tasks| tasks.count() == 1);
+        if !single_threaded {
+            return;
+        }
+        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+        for (key, value) in [
+            ("RAYON_NUM_THREADS", n.to_string()),
+            ("CANDLE_NUM_THREADS", "1".to_string()),
+        ] {
+            if std::env::var_os(key).is_none() {
+                // SAFETY: the process has one thread (checked above), so no
+                // other thread reads or writes the environment meanwhile.
+                #[allow(unsafe_code)]
+                unsafe {
+                    std::env::set_var(key, value)
+                };
+            }
+        }
+    }
+}
+
 /// Checks a training run's checkpoint path before any work starts: it must
 /// end in `.safetensors` (the config and manifest beside it are named after
 /// it, so another name would make the manifest overwrite the weights), its

@@ -87,6 +87,55 @@ pub fn reference_path(plan: &TimeOptimalPlan, spacing_m: f64) -> Vec<[f32; 3]> {
     out.into_iter().map(|p| p.map(|v| v as f32)).collect()
 }
 
+/// Fraction of a planned lap's time with the next gate's centre in the
+/// image of `camera` (the env's, `race_env::EnvConfig::camera`), as the env
+/// counts it for a policy: after each step (here: between consecutive
+/// samples) gates are judged by the env's rules and the then-next gate is
+/// projected from the sampled pose. Compares a policy's gate-in-view
+/// fraction with what the minimum-time line itself allows.
+pub fn gate_in_view_fraction(
+    samples: &[race_planner::Sample],
+    track: &Track,
+    camera: &gate_render::CameraConfig,
+) -> f64 {
+    let n = track.gates.len();
+    let laps_gates = n * track.laps.max(1) as usize;
+    let (mut passed, mut in_view, mut total) = (0usize, 0.0f64, 0.0f64);
+    let v3 = |p: [f64; 3]| glam::Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32);
+    for w in samples.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        let dt = b.t_s - a.t_s;
+        if n == 0 || passed >= laps_gates || dt <= 0.0 {
+            break;
+        }
+        let jd = race_env::judge_segment(
+            track,
+            &track.gates,
+            passed,
+            v3(a.pos_m),
+            v3(b.pos_m),
+            4.0,
+            0.0,
+        );
+        if jd.passed_gate {
+            passed += 1;
+        }
+        total += dt;
+        if passed < laps_gates {
+            let [qw, qx, qy, qz] = b.quat_wxyz;
+            let rot = glam::Quat::from_xyzw(qx as f32, qy as f32, qz as f32, qw as f32).normalize();
+            let pose = gate_render::Pose::new(v3(b.pos_m), rot);
+            if camera
+                .project(&pose, track.gates[passed % n].position())
+                .in_frame
+            {
+                in_view += dt;
+            }
+        }
+    }
+    if total > 0.0 { in_view / total } else { 0.0 }
+}
+
 /// Where the `time_optimal` example writes the plan of `track`:
 /// `results/time-optimal-<track>.json`.
 pub fn result_path(track: &Track) -> String {
@@ -145,6 +194,15 @@ pub fn report(track: &Track, p: &TimeOptimalPlan, out_dir: &std::path::Path) -> 
         p.wall_time_s
     );
     let v = &p.validation;
+    println!(
+        "next gate in the image of the env's camera for {:.0} % of the lap",
+        100.0
+            * gate_in_view_fraction(
+                &p.samples,
+                track,
+                &race_env::EnvConfig::for_track(track.clone()).camera
+            )
+    );
     println!(
         "replay: {} ({} gates), judged lap {:?} s, max position error {:.4} m, closest frame {:.3} m, min gate clearance {:?}",
         v.end,
@@ -208,4 +266,48 @@ pub fn report(track: &Track, p: &TimeOptimalPlan, out_dir: &std::path::Path) -> 
     line_panels(&controls, &panels, 900, 600)?;
     println!("wrote {} and {}", png.display(), controls.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Samples flying from the start towards circle's first gate, with the
+    /// drone yawed `yaw_offset` away from the gate.
+    fn approach(track: &Track, yaw_offset: f64) -> Vec<race_planner::Sample> {
+        let start = track.start.position_m.map(|v| v as f64);
+        let gate = track.gates[0].position_m.map(|v| v as f64);
+        let d = [gate[0] - start[0], gate[1] - start[1], gate[2] - start[2]];
+        let yaw = d[1].atan2(d[0]) + yaw_offset;
+        let q = glam::DQuat::from_rotation_z(yaw);
+        (0..20)
+            .map(|k| {
+                let f = 0.8 * k as f64 / 20.0;
+                race_planner::Sample {
+                    t_s: 0.02 * k as f64,
+                    pos_m: [
+                        start[0] + f * d[0],
+                        start[1] + f * d[1],
+                        start[2] + f * d[2],
+                    ],
+                    vel_m_s: [0.0; 3],
+                    speed_m_s: 0.0,
+                    quat_wxyz: [q.w, q.x, q.y, q.z],
+                    body_rates_rad_s: [0.0; 3],
+                    rotor_thrust_cmd_n: [0.0; 4],
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn gate_in_view_follows_where_the_camera_points() {
+        let track = Track::load("circle").expect("built-in track");
+        let camera = race_env::EnvConfig::for_track(track.clone()).camera;
+        let facing = gate_in_view_fraction(&approach(&track, 0.0), &track, &camera);
+        let away = gate_in_view_fraction(&approach(&track, std::f64::consts::PI), &track, &camera);
+        assert!(facing > 0.9, "facing the gate: {facing}");
+        assert_eq!(away, 0.0, "facing away");
+        assert_eq!(gate_in_view_fraction(&[], &track, &camera), 0.0);
+    }
 }

@@ -249,6 +249,8 @@ recipe! {
         episode_s: f64,
         /// Evaluation episode limit in seconds (default: from the track, `Track::eval_time_limit_s`).
         time_limit: f64,
+        /// Coefficient of the gate's image velocity in the perception term's exponent (default 1, the paper's form; 0: the image position alone).
+        perception_velocity: f32,
     }
 }
 
@@ -260,6 +262,9 @@ impl Recipe for TeacherRecipe {
             "must be at least 1".into()
         })?;
         non_negative("perception_weight", self.perception_weight.into())?;
+        if let Some(k) = self.perception_velocity {
+            non_negative("perception_velocity", k.into())?;
+        }
         probability("along_track_prob", self.along_track_prob.into())?;
         probability("after_gate_prob", self.after_gate_prob.into())?;
         check(

@@ -55,6 +55,9 @@ pub fn setup(recipe: &TeacherRecipe, registry: &Registry) -> Result<TeacherSetup
     // penalty, or PPO learns to hover past it (evaluation keeps 4 m).
     env.miss_margin_m = 1000.0;
     env.reward.perception = recipe.perception_weight;
+    if let Some(k) = recipe.perception_velocity {
+        env.reward.perception_velocity = k;
+    }
     env.reward.progress_mode = recipe.progress.into();
     if recipe.progress == Progress::Reference {
         let plan = crate::optimal::plan_of(&track)?;
