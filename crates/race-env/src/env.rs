@@ -325,6 +325,12 @@ impl EnvConfig {
         {
             return bad("reward", "weights must be finite".into());
         }
+        if !(r.perception_velocity.is_finite() && r.perception_velocity >= 0.0) {
+            return bad(
+                "reward.perception_velocity",
+                format!("must be finite and >= 0, got {}", r.perception_velocity),
+            );
+        }
         let d = &self.disturbances;
         if !(d.state_noise_std.is_finite()
             && d.state_noise_std >= 0.0

@@ -209,6 +209,14 @@ fn perception_velocity_scales_the_image_motion_penalty() {
         turn1 < 0.5 * turn0,
         "turning, the image moves: k = 1 {turn1} vs k = 0 {turn0}"
     );
+    // A negative or NaN coefficient is refused, naming the field.
+    for k in [-1.0, f32::NAN] {
+        let mut bad =
+            EnvConfig::for_track(env_with(RewardConfig::default()).config().track.clone());
+        bad.reward.perception_velocity = k;
+        let err = RaceVecEnv::new(bad, 1, 0).expect_err("bad coefficient");
+        assert!(err.to_string().contains("perception_velocity"), "{err}");
+    }
 }
 
 #[test]
