@@ -105,8 +105,12 @@ pub fn gate_in_view_fraction(
     for w in samples.windows(2) {
         let (a, b) = (&w[0], &w[1]);
         let dt = b.t_s - a.t_s;
-        if n == 0 || passed >= laps_gates || dt <= 0.0 {
+        if n == 0 || passed >= laps_gates {
             break;
+        }
+        if dt <= 0.0 {
+            // A repeated sample covers no time and crosses nothing.
+            continue;
         }
         let jd = race_env::judge_segment(
             track,
