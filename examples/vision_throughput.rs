@@ -1,12 +1,15 @@
 //! Vision-in-the-loop throughput: render + encode + TCN + physics for a
 //! batch of envs, with the time of each stage.
 //!
-//! `cargo run --release --example vision_throughput [-- --envs 64] [--steps 200]`
+//! `cargo run --release --example vision_throughput [-- --envs 64] [--steps 200]
+//! [--encoder NAME|PATH | --width W]`
 //!
 //! Uses the shipped encoder (`models/encoder.safetensors`; a fresh one if
-//! absent) and a default-size TCN student (untrained: speed does not depend
-//! on the weights), on `circle`, and prints env steps per second. Run it on
-//! an otherwise idle machine.
+//! absent), or the one `--encoder` names, or a fresh encoder of `--width`
+//! times the default channels (speed does not depend on the weights), and a
+//! default-size TCN student (untrained, for the same reason), on `circle`,
+//! and prints env steps per second and the encoder's images per second in
+//! the loop. Run it on an otherwise idle machine.
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
@@ -29,16 +32,35 @@ struct Cli {
     /// Control steps.
     #[arg(long, default_value_t = 200)]
     steps: usize,
+    /// Encoder to time: a registered name or a checkpoint path (default:
+    /// the shipped `encoder`).
+    #[arg(long, conflicts_with = "width")]
+    encoder: Option<String>,
+    /// Time a fresh encoder with this multiple of the default channels
+    /// instead (as a recipe's `width`).
+    #[arg(long)]
+    width: Option<f64>,
 }
 
 fn main() -> Result<()> {
     race_pipeline::cli::init_threads();
     let cli = Cli::parse();
     let (n, steps) = (cli.envs, cli.steps);
-    // The shipped encoder (a fresh one of the same shape if absent).
     let registry = race_pipeline::registry::Registry::shipped()?;
-    let encoder = Encoder::load(registry.resolve("encoder"))
-        .or_else(|_| Encoder::new(EncoderConfig::default(), 0))?;
+    let encoder = match (&cli.encoder, cli.width) {
+        (_, Some(w)) => {
+            anyhow::ensure!(
+                w.is_finite() && w > 0.0,
+                "--width must be a positive number, got {w}"
+            );
+            Encoder::new(EncoderConfig::default().scaled(w), 0)?
+        }
+        (Some(name), None) => Encoder::load(registry.resolve(name))?,
+        // The shipped encoder (a fresh one of the same shape if absent).
+        (None, None) => Encoder::load(registry.resolve("encoder"))
+            .or_else(|_| Encoder::new(EncoderConfig::default(), 0))?,
+    };
+    let enc_cfg = encoder.config().clone();
     let cfg = TcnConfig {
         embedding_dim: encoder.config().embedding_dim(),
         ..Default::default()
@@ -86,6 +108,12 @@ fn main() -> Result<()> {
     println!(
         "{n} envs, {steps} steps (after 10 warm-up): {:.0} env steps/s",
         (n * steps) as f64 / total.as_secs_f64()
+    );
+    println!(
+        "encoder (backbone {:?}, neck {}): {:.0} images/s in the loop (encode stage incl. the TCN's per-frame features)",
+        enc_cfg.backbone_channels,
+        enc_cfg.neck_channels,
+        (n * steps) as f64 / t[1].as_secs_f64()
     );
     println!(
         "per batch step: render {:.2} ms, encode {:.2} ms, TCN {:.2} ms, physics + rewards {:.2} ms (wall {:.1} s)",

@@ -2,7 +2,8 @@
 //! on batches of 64×64 images, and one training step (two augmented views,
 //! detection + BYOL, backward, AdamW, EMA).
 //!
-//! `cargo bench -p byol-encoder --bench encoder`
+//! `cargo bench -p byol-encoder --bench encoder` (the default network, and
+//! `embed` at twice its channels)
 
 // criterion_group! generates an undocumented public function.
 #![allow(missing_docs)]
@@ -49,6 +50,13 @@ fn bench(c: &mut Criterion) {
             bch.iter(|| enc.embed(&b).expect("embed"))
         });
     }
+    // Twice the channels (a recipe's `width = 2`).
+    let wide = Encoder::new(EncoderConfig::default().scaled(2.0), 0).expect("encoder");
+    let b = images(64);
+    g.throughput(Throughput::Elements(64));
+    g.bench_function("width_2_batch_64", |bch| {
+        bch.iter(|| wide.embed(&b).expect("embed"))
+    });
     g.finish();
     let mut g = c.benchmark_group("train_step_64x64");
     g.sample_size(10);

@@ -117,6 +117,25 @@ impl EncoderConfig {
         HEAD_CHANNELS * self.pool_grids.iter().map(|g| g * g).sum::<usize>()
     }
 
+    /// The same network with every backbone and neck channel count
+    /// multiplied by `width` (rounded, at least 1); the embedding's size
+    /// does not change. `width = 2` gives backbone 16-32-64-128-128 and
+    /// neck 64 from the default.
+    ///
+    /// ```
+    /// let wide = byol_encoder::EncoderConfig::default().scaled(2.0);
+    /// assert_eq!(wide.backbone_channels, [16, 32, 64, 128, 128]);
+    /// assert_eq!(wide.neck_channels, 64);
+    /// ```
+    pub fn scaled(&self, width: f64) -> Self {
+        let scale = |c: usize| ((c as f64 * width).round() as usize).max(1);
+        Self {
+            backbone_channels: self.backbone_channels.map(scale),
+            neck_channels: scale(self.neck_channels),
+            ..self.clone()
+        }
+    }
+
     /// Side of the cell grid of each detection scale.
     pub fn grid_sizes(&self) -> [usize; LEVELS] {
         STRIDES.map(|s| self.image_size / s)

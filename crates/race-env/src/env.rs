@@ -35,7 +35,9 @@
 //!
 //! Per step, each term kept separately in [`RewardTerms`]:
 //! `progress·Δs + perception·exp(−‖p_c‖ − ‖ṗ_c‖) − body_rate·‖ω‖² −
-//! crash·[crashed] + gate·[passed]`, with `s` the projection of the
+//! crash·[crashed] + gate·[passed]` (optionally with the forward progress
+//! scaled by how central the gate is in the image,
+//! [`RewardConfig::perception_progress`]), with `s` the projection of the
 //! position on the line from the previous gate's centre (the start, for the
 //! first gate) to the target gate's, capped at the target gate (overshooting
 //! a gate without passing it earns nothing; [`ProgressMode::GateDistance`]
@@ -140,6 +142,15 @@ pub struct RewardConfig {
     /// speed the gate's image moves fast enough to drive it to 0, so 0
     /// rewards where the gate is in the image alone (default: 1.0).
     pub perception_velocity: f32,
+    /// Share `β` of the forward progress paid in proportion to how central
+    /// the target gate is in the image: a step's positive progress reward
+    /// is multiplied by `1 − β + β·exp(−‖p_c‖)` (`exp(−‖p_c‖) = 0` when
+    /// the gate is behind the camera); negative progress is not scaled.
+    /// Unlike the additive term, it pays nothing while the drone does not
+    /// move, so it cannot make hovering in front of a gate pay, and it is
+    /// of the progress's scale, so it is not traded for lap time at a
+    /// percent of the reward. 0 is the paper's reward (default: 0.0).
+    pub perception_progress: f32,
     /// Weight of the body-rate penalty `‖ω‖²` per step (default: 0.0005).
     pub body_rate: f32,
     /// Penalty for a crash (default: 5.0).
@@ -155,6 +166,7 @@ impl Default for RewardConfig {
             progress: 1.0,
             perception: 0.005,
             perception_velocity: 1.0,
+            perception_progress: 0.0,
             body_rate: 0.0005,
             crash: 5.0,
             gate: 1.0,
@@ -329,6 +341,12 @@ impl EnvConfig {
             return bad(
                 "reward.perception_velocity",
                 format!("must be finite and >= 0, got {}", r.perception_velocity),
+            );
+        }
+        if !(0.0..=1.0).contains(&r.perception_progress) {
+            return bad(
+                "reward.perception_progress",
+                format!("must be in [0, 1], got {}", r.perception_progress),
             );
         }
         let d = &self.disturbances;
@@ -900,6 +918,15 @@ impl Shared {
                 .project(&Self::body_pose(&e.quad), target.position());
             if proj.in_frame {
                 e.in_view_steps += 1;
+            }
+            let beta = cfg.reward.perception_progress;
+            if beta > 0.0 && terms.progress > 0.0 {
+                let centred = if proj.in_front {
+                    (-proj.normalized.length()).exp()
+                } else {
+                    0.0
+                };
+                terms.progress *= 1.0 - beta + beta * centred;
             }
             if proj.in_front {
                 let pc = proj.normalized;

@@ -1,7 +1,9 @@
 //! Rewards: the progress term is positive flying toward the target gate and
 //! negative flying away from it; the perception term is largest with the
 //! gate centred in the image and zero with the gate behind the camera; the
-//! crash penalty and gate bonus appear exactly on those events.
+//! crash penalty and gate bonus appear exactly on those events; the
+//! perception-scaled progress pays forward progress by how central the gate
+//! is in the image.
 
 use glam::DVec3;
 use race_env::{
@@ -216,6 +218,61 @@ fn perception_velocity_scales_the_image_motion_penalty() {
         bad.reward.perception_velocity = k;
         let err = RaceVecEnv::new(bad, 1, 0).expect_err("bad coefficient");
         assert!(err.to_string().contains("perception_velocity"), "{err}");
+    }
+}
+
+#[test]
+fn perception_progress_pays_forward_progress_for_a_gate_in_view() {
+    let cfg = |beta| RewardConfig {
+        progress: 1.0,
+        perception: 0.0,
+        perception_progress: beta,
+        body_rate: 0.0,
+        crash: 0.0,
+        gate: 0.0,
+        ..RewardConfig::default()
+    };
+    let mut paper = env_with(cfg(0.0));
+    let mut gated = env_with(cfg(1.0));
+    let mut half = env_with(cfg(0.5));
+    let pi = std::f64::consts::PI;
+    // 3 m/s toward the gate: ≈ 0.06 m of progress, facing it or not.
+    let (toward_facing, toward_away) = (
+        reward_moving(&mut paper, 3.0, 0.0),
+        reward_moving(&mut paper, 3.0, pi),
+    );
+    assert!((toward_facing - 0.06).abs() < 0.005, "{toward_facing}");
+    assert!(
+        (toward_away - toward_facing).abs() < 1e-6,
+        "β = 0 ignores the camera"
+    );
+    // β = 1: paid by how central the gate is, nothing with it behind.
+    let facing = reward_moving(&mut gated, 3.0, 0.0);
+    assert!(
+        facing > 0.5 * toward_facing && facing < toward_facing,
+        "facing: {facing}"
+    );
+    assert_eq!(
+        reward_moving(&mut gated, 3.0, pi),
+        0.0,
+        "gate behind the camera"
+    );
+    // β = 0.5: half of it is paid regardless.
+    let away = reward_moving(&mut half, 3.0, pi);
+    assert!((away - 0.5 * toward_facing).abs() < 1e-4, "half: {away}");
+    // Backward progress is not scaled: looking away does not make it cheaper.
+    let back_paper = reward_moving(&mut paper, -3.0, pi);
+    let back_gated = reward_moving(&mut gated, -3.0, pi);
+    assert!(
+        back_paper < -0.05 && (back_gated - back_paper).abs() < 1e-6,
+        "{back_gated} vs {back_paper}"
+    );
+    // Out of [0, 1] is refused, naming the field.
+    for beta in [-0.1, 1.5, f32::NAN] {
+        let mut bad = paper.config().clone();
+        bad.reward.perception_progress = beta;
+        let err = RaceVecEnv::new(bad, 1, 0).expect_err("bad share");
+        assert!(err.to_string().contains("perception_progress"), "{err}");
     }
 }
 

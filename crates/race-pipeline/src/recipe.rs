@@ -251,6 +251,8 @@ recipe! {
         time_limit: f64,
         /// Coefficient of the gate's image velocity in the perception term's exponent (default 1, the paper's form; 0: the image position alone).
         perception_velocity: f32,
+        /// Share of the forward progress paid in proportion to how central the next gate is in the image, in [0, 1] (default 0, the paper's reward; `race_env::RewardConfig::perception_progress`).
+        perception_progress: f32,
     }
 }
 
@@ -264,6 +266,9 @@ impl Recipe for TeacherRecipe {
         non_negative("perception_weight", self.perception_weight.into())?;
         if let Some(k) = self.perception_velocity {
             non_negative("perception_velocity", k.into())?;
+        }
+        if let Some(b) = self.perception_progress {
+            probability("perception_progress", b.into())?;
         }
         probability("along_track_prob", self.along_track_prob.into())?;
         probability("after_gate_prob", self.after_gate_prob.into())?;

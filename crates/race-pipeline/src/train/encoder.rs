@@ -38,9 +38,7 @@ pub fn configs(recipe: &EncoderRecipe) -> (TrainConfig, EncoderConfig) {
     }
     let mut enc = EncoderConfig::default();
     if let Some(w) = recipe.width {
-        let scale = |c: usize| ((c as f64 * w).round() as usize).max(1);
-        enc.backbone_channels = enc.backbone_channels.map(scale);
-        enc.neck_channels = scale(enc.neck_channels);
+        enc = enc.scaled(w);
     }
     (train, enc)
 }

@@ -58,6 +58,9 @@ pub fn setup(recipe: &TeacherRecipe, registry: &Registry) -> Result<TeacherSetup
     if let Some(k) = recipe.perception_velocity {
         env.reward.perception_velocity = k;
     }
+    if let Some(b) = recipe.perception_progress {
+        env.reward.perception_progress = b;
+    }
     env.reward.progress_mode = recipe.progress.into();
     if recipe.progress == Progress::Reference {
         let plan = crate::optimal::plan_of(&track)?;
@@ -300,6 +303,6 @@ mod tests {
             assert_eq!(ev.episodes, s.eval.episodes, "{}", e.name);
             n += 1;
         }
-        assert_eq!(n, 7);
+        assert_eq!(n, 9);
     }
 }
