@@ -3,12 +3,13 @@
 //! detection + BYOL, backward, AdamW, EMA).
 //!
 //! `cargo bench -p byol-encoder --bench encoder` (the default network, and
-//! `embed` at twice its channels)
+//! `embed` at twice its channels; `graph_*`: the same embeddings through
+//! the differentiable candle graph instead of the per-image path)
 
 // criterion_group! generates an undocumented public function.
 #![allow(missing_docs)]
 
-use byol_encoder::{Encoder, EncoderConfig, TrainConfig, Trainer};
+use byol_encoder::{Encoder, EncoderConfig, TrainConfig, Trainer, images_to_tensor};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use gate_render::{GateTruth, ImageBatch};
 use glam::Vec2;
@@ -57,6 +58,18 @@ fn bench(c: &mut Criterion) {
     g.bench_function("width_2_batch_64", |bch| {
         bch.iter(|| wide.embed(&b).expect("embed"))
     });
+    // The same embeddings through the differentiable candle graph (the
+    // path `embed` took before the per-image one).
+    for (name, e) in [("graph_batch_64", &enc), ("graph_width_2_batch_64", &wide)] {
+        g.bench_function(name, |bch| {
+            bch.iter(|| {
+                let x = images_to_tensor(&b, e.config(), e.device()).expect("tensor");
+                e.net()
+                    .embedding(&e.net().forward(&x).expect("forward"))
+                    .expect("embedding")
+            })
+        });
+    }
     g.finish();
     let mut g = c.benchmark_group("train_step_64x64");
     g.sample_size(10);

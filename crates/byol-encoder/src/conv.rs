@@ -69,6 +69,32 @@ fn contiguous<'a>(
     }
 }
 
+/// The [`Im2Col`] gather of one image: `img` is `[H, W, C]` of `g`, `dst`
+/// (`OH·OW·k·k·C` floats, zeroed by the caller) receives its patch rows.
+pub(crate) fn im2col_image(g: &ConvGeometry, img: &[f32], dst: &mut [f32]) {
+    let (ow, pl) = (g.out_w(), g.patch_len());
+    for oy in 0..g.out_h() {
+        for ox in 0..ow {
+            let row = &mut dst[(oy * ow + ox) * pl..(oy * ow + ox + 1) * pl];
+            for ky in 0..g.k {
+                let iy = (oy * g.stride + ky) as isize - g.pad as isize;
+                if iy < 0 || iy >= g.h as isize {
+                    continue;
+                }
+                for kx in 0..g.k {
+                    let ix = (ox * g.stride + kx) as isize - g.pad as isize;
+                    if ix < 0 || ix >= g.w as isize {
+                        continue;
+                    }
+                    let src = (iy as usize * g.w + ix as usize) * g.c;
+                    let d = (ky * g.k + kx) * g.c;
+                    row[d..d + g.c].copy_from_slice(&img[src..src + g.c]);
+                }
+            }
+        }
+    }
+}
+
 impl CustomOp1 for Im2Col {
     fn name(&self) -> &'static str {
         "im2col-nhwc"
@@ -92,31 +118,10 @@ impl CustomOp1 for Im2Col {
         let (oh, ow, pl) = (g.out_h(), g.out_w(), g.patch_len());
         let per_image = oh * ow * pl;
         let mut out = vec![0f32; g.n * per_image];
+        let image = g.h * g.w * g.c;
         out.par_chunks_mut(per_image)
             .enumerate()
-            .for_each(|(n, dst)| {
-                let img = &x[n * g.h * g.w * g.c..(n + 1) * g.h * g.w * g.c];
-                for oy in 0..oh {
-                    for ox in 0..ow {
-                        let row = &mut dst[(oy * ow + ox) * pl..(oy * ow + ox + 1) * pl];
-                        for ky in 0..g.k {
-                            let iy = (oy * g.stride + ky) as isize - g.pad as isize;
-                            if iy < 0 || iy >= g.h as isize {
-                                continue;
-                            }
-                            for kx in 0..g.k {
-                                let ix = (ox * g.stride + kx) as isize - g.pad as isize;
-                                if ix < 0 || ix >= g.w as isize {
-                                    continue;
-                                }
-                                let src = (iy as usize * g.w + ix as usize) * g.c;
-                                let d = (ky * g.k + kx) * g.c;
-                                row[d..d + g.c].copy_from_slice(&img[src..src + g.c]);
-                            }
-                        }
-                    }
-                }
-            });
+            .for_each(|(n, dst)| im2col_image(&g, &x[n * image..(n + 1) * image], dst));
         Ok((CpuStorage::F32(out), Shape::from((g.n * oh * ow, pl))))
     }
 
@@ -219,6 +224,11 @@ impl ConvNhwc {
             k,
             stride,
         })
+    }
+
+    /// The linear layer over the patch rows (weight `[c_out, k·k·c_in]`).
+    pub fn linear(&self) -> &Linear {
+        &self.linear
     }
 
     /// Applies the convolution to `x` of shape `[N, H, W, c_in]`, giving

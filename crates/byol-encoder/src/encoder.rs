@@ -208,22 +208,42 @@ impl GateEncoder {
         &self.cfg
     }
 
-    /// Runs the detector on `x`, `[N, S, S, 3]` floats in [0, 1].
-    pub fn forward(&self, x: &Tensor) -> Result<HeadOutputs> {
-        let (n, h, w, c) = x.dims4()?;
+    /// The dimensions `[N, S, S, 3]` of an input batch, or
+    /// [`EncoderError::Images`] naming the shape it has instead.
+    pub fn check_input(&self, x: &Tensor) -> Result<(usize, usize, usize, usize)> {
         let s = self.cfg.image_size;
-        if h != s || w != s || c != 3 {
-            return Err(EncoderError::Images {
+        match x.dims() {
+            &[n, h, w, 3] if h == s && w == s => Ok((n, h, w, 3)),
+            dims => Err(EncoderError::Images {
                 expected: format!("[N, {s}, {s}, 3]"),
-                got: format!("[{n}, {h}, {w}, {c}]"),
-            });
+                got: format!("{dims:?}"),
+            }),
         }
-        // Per-image standardisation over all pixels and channels.
+    }
+
+    /// Per-image standardisation of `x`, `[N, S, S, 3]` floats in [0, 1]:
+    /// zero mean and unit variance over all pixels and channels (the
+    /// network's first step). Refuses any other shape.
+    pub fn standardise(&self, x: &Tensor) -> Result<Tensor> {
+        let (n, h, w, c) = self.check_input(x)?;
         let flat = x.reshape((n, h * w * c))?;
         let mean = flat.mean_keepdim(1)?;
         let centred = flat.broadcast_sub(&mean)?;
         let std = (centred.sqr()?.mean_keepdim(1)? + 1e-4)?.sqrt()?;
-        let mut y = centred.broadcast_div(&std)?.reshape((n, h, w, c))?;
+        Ok(centred.broadcast_div(&std)?.reshape((n, h, w, c))?)
+    }
+
+    /// The layers: backbone, lateral, neck and head convolutions.
+    pub(crate) fn parts(&self) -> (&[ConvNhwc], &[ConvNhwc; 3], &[ConvNhwc; 2], &[ConvNhwc; 3]) {
+        (&self.backbone, &self.lateral, &self.neck, &self.head)
+    }
+
+    /// Runs the detector on `x`, `[N, S, S, 3]` floats in [0, 1], as candle
+    /// ops over the whole batch (differentiable; for training). Inference
+    /// goes through [`crate::infer::forward_per_image`], which gives the
+    /// same numbers faster.
+    pub fn forward(&self, x: &Tensor) -> Result<HeadOutputs> {
+        let mut y = self.standardise(x)?;
         let mut feats = Vec::with_capacity(5);
         for conv in &self.backbone {
             y = conv.forward(&y)?.relu()?;
@@ -303,7 +323,7 @@ pub fn images_to_tensor(
     Ok(Tensor::from_vec(data, (images.n, s, s, 3), device)?)
 }
 
-/// Images per forward pass in [`Encoder::embed`].
+/// Images per chunk of [`Encoder::embed`].
 pub const EMBED_CHUNK: usize = 64;
 
 /// A [`GateEncoder`] with its own weights: build, embed, save and load.
@@ -357,21 +377,25 @@ impl Encoder {
         &self.device
     }
 
-    /// Embeddings `[N, D]` (l2-normalised) of a `gate-render` batch.
-    /// Large batches run in chunks of [`EMBED_CHUNK`] images: a batch of
-    /// 256 in one pass measured 2.7 k images/s here, in chunks of 64 3.8 k
-    /// (the im2col buffers stay in cache).
+    /// Embeddings `[N, D]` (l2-normalised) of a `gate-render` batch,
+    /// through the per-image inference path
+    /// ([`crate::infer::forward_per_image`]), in chunks of
+    /// [`EMBED_CHUNK`] images: the numbers of the graph run on each chunk
+    /// (the graph path ran in such chunks, for speed; the embeddings the
+    /// shipped students were trained on are these).
     pub fn embed(&self, images: &ImageBatch) -> Result<Tensor> {
         let x = images_to_tensor(images, &self.net.cfg, &self.device)?;
         let n = images.n;
-        if n <= EMBED_CHUNK {
-            return self.net.embedding(&self.net.forward(&x)?);
-        }
         let mut parts = Vec::with_capacity(n.div_ceil(EMBED_CHUNK));
         for start in (0..n).step_by(EMBED_CHUNK) {
-            let len = EMBED_CHUNK.min(n - start);
-            let xs = x.narrow(0, start, len)?;
-            parts.push(self.net.embedding(&self.net.forward(&xs)?)?);
+            let xs = x.narrow(0, start, EMBED_CHUNK.min(n - start))?;
+            parts.push(
+                self.net
+                    .embedding(&crate::infer::forward_per_image(&self.net, &xs)?)?,
+            );
+        }
+        if parts.len() == 1 {
+            return Ok(parts.pop().expect("one part"));
         }
         Ok(Tensor::cat(&parts, 0)?)
     }
@@ -384,7 +408,7 @@ impl Encoder {
     /// Detection-head outputs of a `gate-render` batch.
     pub fn heads(&self, images: &ImageBatch) -> Result<HeadOutputs> {
         let x = images_to_tensor(images, &self.net.cfg, &self.device)?;
-        self.net.forward(&x)
+        crate::infer::forward_per_image(&self.net, &x)
     }
 
     /// Saves the encoder to `path` as one unit (safetensors with the

@@ -8,6 +8,7 @@ pub mod dataset;
 pub mod detect;
 pub mod encoder;
 pub mod error;
+pub mod infer;
 pub mod train;
 
 pub use augment::{AugmentConfig, augment_batch, cutout_color, random_convolution};
