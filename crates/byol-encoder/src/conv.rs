@@ -73,23 +73,28 @@ fn contiguous<'a>(
 /// (`OH·OW·k·k·C` floats, zeroed by the caller) receives its patch rows.
 pub(crate) fn im2col_image(g: &ConvGeometry, img: &[f32], dst: &mut [f32]) {
     let (ow, pl) = (g.out_w(), g.patch_len());
+    let (k, c, pad) = (g.k as isize, g.c, g.pad as isize);
     for oy in 0..g.out_h() {
         for ox in 0..ow {
             let row = &mut dst[(oy * ow + ox) * pl..(oy * ow + ox + 1) * pl];
+            // The kernel's columns inside the image, [kx0, kx1): their
+            // pixels are adjacent in both the image row and the patch row,
+            // so each kernel row is one copy of (kx1 − kx0)·c floats.
+            let x0 = (ox * g.stride) as isize - pad;
+            let kx0 = (-x0).clamp(0, k);
+            let kx1 = (g.w as isize - x0).clamp(kx0, k);
+            if kx0 == kx1 {
+                continue;
+            }
+            let len = (kx1 - kx0) as usize * c;
             for ky in 0..g.k {
-                let iy = (oy * g.stride + ky) as isize - g.pad as isize;
+                let iy = (oy * g.stride + ky) as isize - pad;
                 if iy < 0 || iy >= g.h as isize {
                     continue;
                 }
-                for kx in 0..g.k {
-                    let ix = (ox * g.stride + kx) as isize - g.pad as isize;
-                    if ix < 0 || ix >= g.w as isize {
-                        continue;
-                    }
-                    let src = (iy as usize * g.w + ix as usize) * g.c;
-                    let d = (ky * g.k + kx) * g.c;
-                    row[d..d + g.c].copy_from_slice(&img[src..src + g.c]);
-                }
+                let src = (iy as usize * g.w + (x0 + kx0) as usize) * c;
+                let d = (ky * g.k + kx0 as usize) * c;
+                row[d..d + len].copy_from_slice(&img[src..src + len]);
             }
         }
     }

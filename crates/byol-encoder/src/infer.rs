@@ -35,9 +35,6 @@ use crate::error::Result;
 /// default block on x86 CPUs with a 32 KiB 8-way L1).
 const MAX_DEPTH_BLOCK: usize = 512;
 
-/// Images standardised at a time in [`forward_per_image`].
-const STANDARDISE_CHUNK: usize = 256;
-
 /// One convolution's weights as plain rows: `wt` is the weight transposed,
 /// `[k·k·c_in, c_out]` row-major, so that the GEMM takes the general
 /// (packed) path for every layer size, as candle's batched product does.
@@ -298,29 +295,26 @@ impl NetPlan {
 pub fn forward_per_image(net: &GateEncoder, x: &Tensor) -> Result<HeadOutputs> {
     let (n, h, w, c) = net.check_input(x)?;
     let plan = NetPlan::new(net)?;
-    let per_image = h * w * c;
-    let mut parts: Vec<[Vec<f32>; LEVELS]> = Vec::new();
-    // The standardisation (candle ops, as in the graph) a slice of the
-    // batch at a time, so that a large batch's temporaries stay small.
-    for start in (0..n).step_by(STANDARDISE_CHUNK) {
-        let len = STANDARDISE_CHUNK.min(n - start);
-        let data = net
-            .standardise(&x.narrow(0, start, len)?)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
-        // Contiguous runs of images per task keep the scratch buffers warm.
-        let run = len.div_ceil(4 * rayon::current_num_threads().max(1)).max(1);
-        parts.par_extend(data.par_chunks(per_image * run).map_init(
-            Scratch::default,
-            |s, images| {
-                let mut heads: [Vec<f32>; LEVELS] = Default::default();
-                for img in images.chunks_exact(per_image) {
-                    plan.image(img, n, s, &mut heads);
-                }
-                heads
-            },
-        ));
-    }
+    debug_assert_eq!((h, w, c), (plan.size, plan.size, 3));
+    // Contiguous runs of images per task keep the scratch buffers warm.
+    let run = n.div_ceil(4 * rayon::current_num_threads().max(1)).max(1);
+    let starts: Vec<usize> = (0..n).step_by(run).collect();
+    let parts: Vec<[Vec<f32>; LEVELS]> = starts
+        .par_iter()
+        .map_init(Scratch::default, |s, &start| -> Result<_> {
+            let mut heads: [Vec<f32>; LEVELS] = Default::default();
+            for i in start..(start + run).min(n) {
+                // The standardisation as candle ops on the image alone: a
+                // per-row reduction, so the same numbers as on the batch.
+                let img = net
+                    .standardise(&x.narrow(0, i, 1)?)?
+                    .flatten_all()?
+                    .to_vec1::<f32>()?;
+                plan.image(&img, n, s, &mut heads);
+            }
+            Ok(heads)
+        })
+        .collect::<Result<_>>()?;
     let grids = net.config().grid_sizes();
     let device = x.device();
     let levels: Vec<Tensor> = (0..LEVELS)
