@@ -9,6 +9,12 @@
 // criterion_group! generates an undocumented public function.
 #![allow(missing_docs)]
 
+// As in the examples: candle allocates fresh buffers for every op, and with
+// the system allocator their page faults dominate (the graph path's
+// width-2 batch measured 21 to 48 ms from run to run without it).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use byol_encoder::{Encoder, EncoderConfig, TrainConfig, Trainer, images_to_tensor};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use gate_render::{GateTruth, ImageBatch};
