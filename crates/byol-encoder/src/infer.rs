@@ -35,9 +35,10 @@ use crate::error::Result;
 /// default block on x86 CPUs with a 32 KiB 8-way L1).
 const MAX_DEPTH_BLOCK: usize = 512;
 
-/// One convolution's weights as plain rows: `wt` is the weight transposed,
-/// `[k·k·c_in, c_out]` row-major, so that the GEMM takes the general
-/// (packed) path for every layer size, as candle's batched product does.
+/// One convolution's weights as plain rows: `w` as stored, `[c_out,
+/// k·k·c_in]` (what gemm's dot-product kernel reads, as from candle), and
+/// `wt` its transpose, `[k·k·c_in, c_out]`, with which gemm takes its
+/// general (packed) path whatever the size of one image's product.
 struct ConvPlan {
     w: Vec<f32>,
     wt: Vec<f32>,
