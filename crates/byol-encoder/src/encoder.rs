@@ -386,13 +386,12 @@ impl Encoder {
     pub fn embed(&self, images: &ImageBatch) -> Result<Tensor> {
         let x = images_to_tensor(images, &self.net.cfg, &self.device)?;
         let n = images.n;
+        let plan = crate::infer::NetPlan::new(&self.net)?;
         let mut parts = Vec::with_capacity(n.div_ceil(EMBED_CHUNK));
         for start in (0..n).step_by(EMBED_CHUNK) {
             let xs = x.narrow(0, start, EMBED_CHUNK.min(n - start))?;
-            parts.push(
-                self.net
-                    .embedding(&crate::infer::forward_per_image(&self.net, &xs)?)?,
-            );
+            let heads = crate::infer::forward_with(&plan, &self.net, &xs)?;
+            parts.push(self.net.embedding(&heads)?);
         }
         if parts.len() == 1 {
             return Ok(parts.pop().expect("one part"));

@@ -204,10 +204,10 @@ impl ConvPlan {
     }
 }
 
-/// The whole network's weights, read once per batch from the live
+/// The whole network's weights, read once per call from the live
 /// variables (so an encoder being trained is always embedded with its
 /// current weights).
-struct NetPlan {
+pub(crate) struct NetPlan {
     backbone: Vec<ConvPlan>,
     lateral: [ConvPlan; 3],
     neck: [ConvPlan; 2],
@@ -220,7 +220,7 @@ struct NetPlan {
 struct Scratch {
     cols: Vec<f32>,
     feats: [Vec<f32>; 5],
-    lat: Vec<f32>,
+    head: Vec<f32>,
     n5: Vec<f32>,
     n5_relu: Vec<f32>,
     n4: Vec<f32>,
@@ -242,7 +242,8 @@ fn add_upsampled(dst: &mut [f32], src: &[f32], side: usize, c: usize) {
 }
 
 impl NetPlan {
-    fn new(net: &GateEncoder) -> Result<Self> {
+    /// Reads the weights of `net`.
+    pub(crate) fn new(net: &GateEncoder) -> Result<Self> {
         let plan = |c: &ConvNhwc| ConvPlan::new(c);
         let parts = net.parts();
         Ok(Self {
@@ -284,8 +285,8 @@ impl NetPlan {
         s.n5_relu.extend(s.n5.iter().map(|v| v.max(0.0)));
         let inputs: [(&[f32], usize); LEVELS] = [(&s.n3, s3), (&s.n4, s4), (&s.n5_relu, s5)];
         for ((head, (inp, side)), dst) in self.head.iter().zip(inputs).zip(heads.iter_mut()) {
-            head.run(inp, (side, side), false, batch, &mut s.cols, &mut s.lat);
-            dst.extend_from_slice(&s.lat);
+            head.run(inp, (side, side), false, batch, &mut s.cols, &mut s.head);
+            dst.extend_from_slice(&s.head);
         }
     }
 }
@@ -294,8 +295,13 @@ impl NetPlan {
 /// image per thread (see the module documentation); equal to
 /// [`GateEncoder::forward`].
 pub fn forward_per_image(net: &GateEncoder, x: &Tensor) -> Result<HeadOutputs> {
+    forward_with(&NetPlan::new(net)?, net, x)
+}
+
+/// [`forward_per_image`] with the weights already read (`plan` of `net`),
+/// for callers that run several batches on the same weights.
+pub(crate) fn forward_with(plan: &NetPlan, net: &GateEncoder, x: &Tensor) -> Result<HeadOutputs> {
     let (n, h, w, c) = net.check_input(x)?;
-    let plan = NetPlan::new(net)?;
     debug_assert_eq!((h, w, c), (plan.size, plan.size, 3));
     // Contiguous runs of images per task keep the scratch buffers warm.
     let run = n.div_ceil(4 * rayon::current_num_threads().max(1)).max(1);
