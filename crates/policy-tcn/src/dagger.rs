@@ -101,6 +101,111 @@ pub struct DaggerConfig {
     pub state_noise_prob: f64,
     /// Largest per-episode noise std of those episodes (default: 0.25).
     pub state_noise_max: f32,
+    /// Patch mixing of augmented episodes (default: off).
+    pub patch_mix: PatchMix,
+}
+
+/// Patch mixing, CutMix (Yun et al. 2019) across the rollout batch: in an
+/// augmented episode drawn for it, rectangles copied from other envs'
+/// frames of the same control step are pasted at random places of the
+/// student's frame, before its random convolution and cutouts. The
+/// rectangles' places are redrawn every
+/// [`DaggerConfig::cutout_period_steps`] steps (once per episode at 0);
+/// their content follows the source env's flight step by step.
+///
+/// Nothing is rendered for it: the patches come from the rollout's own
+/// clean images. They may hold pieces of gates where the scene has none,
+/// so the student learns that a gate-like patch out of place is not
+/// where to fly.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PatchMix {
+    /// Probability that an augmented episode gets pasted patches
+    /// (default: 0, off).
+    pub prob: f64,
+    /// Most patches per frame, at least one (default: 4).
+    pub max_patches: usize,
+    /// Smallest patch side in pixels (default: 8).
+    pub min_px: usize,
+    /// Largest patch side in pixels (default: 24).
+    pub max_px: usize,
+}
+
+impl Default for PatchMix {
+    fn default() -> Self {
+        Self {
+            prob: 0.0,
+            max_patches: 4,
+            min_px: 8,
+            max_px: 24,
+        }
+    }
+}
+
+impl PatchMix {
+    /// Checks the ranges; the error names the field.
+    pub fn validate(&self) -> Result<()> {
+        if !(0.0..=1.0).contains(&self.prob) {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: patch_mix.prob must be in [0, 1], got {}",
+                self.prob
+            )));
+        }
+        if self.max_patches == 0 || self.min_px == 0 || self.min_px > self.max_px {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: patch_mix needs max_patches >= 1 and 1 <= min_px <= max_px, got max_patches = {}, min_px = {}, max_px = {}",
+                self.max_patches, self.min_px, self.max_px
+            )));
+        }
+        Ok(())
+    }
+
+    /// Whether the augmented episode of seed `seed` gets patches: a draw
+    /// of its own, so the trainer's random stream is the same with
+    /// mixing on or off.
+    fn applies(&self, seed: u64) -> bool {
+        self.prob > 0.0
+            && SmallRng::seed_from_u64(seed ^ 0x9a7c_4d1e_3b58_f260).random::<f64>() < self.prob
+    }
+
+    /// Pastes this step's patches into env `i`'s frame `dst` from the
+    /// batch's clean frames `src` (`n` frames of `h × w` RGB).
+    #[allow(clippy::too_many_arguments)]
+    fn paste(
+        &self,
+        dst: &mut [u8],
+        src: &[u8],
+        i: usize,
+        n: usize,
+        (h, w): (usize, usize),
+        seed: u64,
+        period_index: usize,
+    ) {
+        let mut rng = SmallRng::seed_from_u64(
+            seed ^ 0x3c6e_f372_fe94_f82b
+                ^ (period_index as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        let len = h * w * 3;
+        let hi = self.max_px.min(h).min(w);
+        let lo = self.min_px.min(hi);
+        for _ in 0..rng.random_range(1..=self.max_patches) {
+            let (ph, pw) = (rng.random_range(lo..=hi), rng.random_range(lo..=hi));
+            // Another env's frame (the env's own with a batch of one).
+            let j = if n > 1 {
+                (i + 1 + rng.random_range(0..n - 1)) % n
+            } else {
+                i
+            };
+            let (sy, sx) = (rng.random_range(0..=h - ph), rng.random_range(0..=w - pw));
+            let (dy, dx) = (rng.random_range(0..=h - ph), rng.random_range(0..=w - pw));
+            let frame = &src[j * len..(j + 1) * len];
+            for r in 0..ph {
+                let from = ((sy + r) * w + sx) * 3;
+                let to = ((dy + r) * w + dx) * 3;
+                dst[to..to + pw * 3].copy_from_slice(&frame[from..from + pw * 3]);
+            }
+        }
+    }
 }
 
 /// Visual domain randomisation of the DAgger rollouts: every
@@ -216,6 +321,7 @@ impl Default for DaggerConfig {
             scene: SceneRandomization::default(),
             state_noise_prob: 0.0,
             state_noise_max: 0.25,
+            patch_mix: PatchMix::default(),
         }
     }
 }
@@ -356,6 +462,7 @@ impl DaggerConfig {
             )));
         }
         self.scene.validate()?;
+        self.patch_mix.validate()?;
         if !(0.0..=1.0).contains(&self.state_noise_prob) {
             return Err(PolicyError::Config(format!(
                 "DaggerConfig: state_noise_prob must be in [0, 1], got {}",
@@ -876,14 +983,24 @@ impl RolloutPilot<'_> {
 }
 
 /// Applies each env's episode augmentation to its frame of rollout
-/// step `step` in place (cutouts redrawn per
-/// [`DaggerConfig::cutout_period_steps`]).
+/// step `step` in place (patches pasted per [`DaggerConfig::patch_mix`],
+/// then cutouts redrawn per [`DaggerConfig::cutout_period_steps`]).
 fn augment_images(cfg: &DaggerConfig, images: &mut ImageBatch, aug: &[Option<u64>], step: usize) {
     let len = images.height * images.width * 3;
     let (h, w) = (images.height, images.width);
+    let mix: Vec<bool> = aug
+        .iter()
+        .map(|s| s.is_some_and(|s| cfg.patch_mix.applies(s)))
+        .collect();
+    let clean = mix.contains(&true).then(|| images.data.clone());
+    let period_index = step.checked_div(cfg.cutout_period_steps).unwrap_or(0);
     for (i, seed) in aug.iter().enumerate() {
         let Some(seed) = *seed else { continue };
         let px = &mut images.data[i * len..(i + 1) * len];
+        if let (true, Some(src)) = (mix[i], &clean) {
+            cfg.patch_mix
+                .paste(px, src, i, aug.len(), (h, w), seed, period_index);
+        }
         augment_frame(&cfg.augment, cfg.cutout_period_steps, px, h, w, seed, step);
     }
 }
@@ -921,5 +1038,89 @@ pub(crate) fn augment_frame(
     };
     for (d, v) in px.iter_mut().zip(out) {
         *d = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two 16 × 16 frames: env 0 all 10s, env 1 all 200s.
+    fn frames() -> ImageBatch {
+        let mut data = vec![10u8; 16 * 16 * 3];
+        data.extend(vec![200u8; 16 * 16 * 3]);
+        ImageBatch::from_raw(2, 16, 16, data).unwrap()
+    }
+
+    fn cfg(prob: f64) -> DaggerConfig {
+        DaggerConfig {
+            // No random convolution or cutouts: only the pasted patches move pixels.
+            augment: byol_encoder::AugmentConfig {
+                random_conv_prob: 0.0,
+                cutout_prob: 0.0,
+                ..Default::default()
+            },
+            cutout_period_steps: 10,
+            patch_mix: PatchMix {
+                prob,
+                max_patches: 2,
+                min_px: 4,
+                max_px: 8,
+            },
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn patch_mix_pastes_other_envs_pixels_reproducibly() {
+        let aug = [Some(3u64), None];
+        let mut a = frames();
+        augment_images(&cfg(1.0), &mut a, &aug, 0);
+        let (f0, f1) = a.data.split_at(16 * 16 * 3);
+        // Env 0 got env 1's pixels somewhere, and nothing else.
+        let pasted = f0.iter().filter(|&&v| v == 200).count();
+        assert!(pasted >= 4 * 4 * 3, "{pasted} pasted bytes");
+        assert!(f0.iter().all(|&v| v == 10 || v == 200));
+        // Env 1 is not augmented: untouched.
+        assert!(f1.iter().all(|&v| v == 200));
+        // Same seed and step: the same patches; the next period: others.
+        let mut b = frames();
+        augment_images(&cfg(1.0), &mut b, &aug, 9);
+        assert_eq!(a.data, b.data);
+        let mut c = frames();
+        augment_images(&cfg(1.0), &mut c, &aug, 10);
+        assert_ne!(a.data, c.data);
+    }
+
+    #[test]
+    fn patch_mix_off_leaves_frames_alone() {
+        let mut a = frames();
+        augment_images(&cfg(0.0), &mut a, &[Some(3), Some(4)], 0);
+        assert_eq!(a.data, frames().data);
+    }
+
+    #[test]
+    fn patch_mix_rejects_bad_ranges() {
+        for bad in [
+            PatchMix {
+                prob: 1.5,
+                ..Default::default()
+            },
+            PatchMix {
+                max_patches: 0,
+                ..Default::default()
+            },
+            PatchMix {
+                min_px: 30,
+                ..Default::default()
+            },
+        ] {
+            let c = DaggerConfig {
+                patch_mix: bad,
+                ..Default::default()
+            };
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("patch_mix"), "{e}");
+        }
     }
 }

@@ -518,6 +518,11 @@ impl ModelCard {
                 "visual disturbances seen in training (scene randomisation p = {})",
                 s.dagger.scene.prob
             )
+        } else if s.dagger.patch_mix.prob > 0.0 {
+            format!(
+                "visual disturbances unseen in training; augmented episodes had patches of other rollout frames pasted in (p = {})",
+                s.dagger.patch_mix.prob
+            )
         } else {
             "visual disturbances unseen in training, as in the paper".to_string()
         };

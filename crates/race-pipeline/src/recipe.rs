@@ -368,6 +368,12 @@ recipe! {
         init: String,
         /// A fourth probe: the clean scene seen with this hue shift.
         hue_probe: f32,
+        /// Share of augmented episodes with patches of other rollout frames pasted in (`policy_tcn::PatchMix`; default 0).
+        patch_mix: f64,
+        /// Most pasted patches per frame (default 4).
+        max_patches: usize,
+        /// Largest pasted patch side in px (default 24).
+        max_patch_px: usize,
     }
 }
 
@@ -400,6 +406,17 @@ impl Recipe for StudentRecipe {
         probability("noise_prob", self.noise_prob)?;
         non_negative("noise_max", self.noise_max.into())?;
         non_negative("state_noise", self.state_noise.into())?;
+        if let Some(p) = self.patch_mix {
+            probability("patch_mix", p)?;
+        }
+        check(self.max_patches != Some(0), "max_patches", || {
+            "must be at least 1".into()
+        })?;
+        check(
+            self.max_patch_px.is_none_or(|px| px >= 8),
+            "max_patch_px",
+            || "must be at least 8 (the smallest patch side)".into(),
+        )?;
         if let Some(h) = self.hue_probe {
             check(
                 h.is_finite() && (-1.0..=1.0).contains(&h),

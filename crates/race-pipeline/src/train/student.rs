@@ -31,7 +31,7 @@ use byol_encoder::Encoder;
 use gate_render::{Renderer, RendererConfig};
 use indicatif::ProgressBar;
 use policy_tcn::{
-    AugmentedViews, Dagger, DaggerConfig, MlpActorCritic, SceneRandomization, TcnConfig,
+    AugmentedViews, Dagger, DaggerConfig, MlpActorCritic, PatchMix, SceneRandomization, TcnConfig,
     TcnStudent, VisionStudent,
 };
 use race_env::{EnvConfig, EvalConfig, EvalReport, Track, evaluate_with_renderer};
@@ -163,6 +163,14 @@ pub fn setup(recipe: &StudentRecipe, registry: &Registry) -> Result<StudentSetup
         },
         state_noise_prob: recipe.noise_prob,
         state_noise_max: recipe.noise_max,
+        patch_mix: PatchMix {
+            prob: recipe.patch_mix.unwrap_or(0.0),
+            max_patches: recipe
+                .max_patches
+                .unwrap_or(PatchMix::default().max_patches),
+            max_px: recipe.max_patch_px.unwrap_or(PatchMix::default().max_px),
+            ..Default::default()
+        },
         ..Default::default()
     };
     let mut env = EnvConfig::for_track(track.clone());
