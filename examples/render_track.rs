@@ -8,7 +8,12 @@
 //! `results/render_track-<track>.png`: a grid of 24 views (64×64, shown 3×).
 //! Then writes `results/render_disturbances-<track>.png`: one view clean
 //! and under the paper's test-time disturbances (hue +0.5, brightness 0.5,
-//! 60 blue boxes, 60 random objects). `--track` takes a built-in name
+//! 60 blue boxes, 60 random objects), and
+//! `results/render_augmentations-<track>.png`: eight views clean (top
+//! row), through the paper's training augmentations (random convolution
+//! and cutout-color, second row), with patches of the other views pasted
+//! in (`policy_tcn::PatchMix`, third row), and both (bottom row), as a
+//! DAgger rollout step shows them to the student. `--track` takes a built-in name
 //! (`circle`, `figure8`, `splits`) or a track TOML file. Takes about a
 //! second after the build.
 
@@ -130,5 +135,51 @@ fn main() -> Result<()> {
     {
         println!("  {name:<18} mean intensity {:6.1}", p.mean_intensity(0));
     }
+
+    // The training augmentations on eight views, as a rollout step of
+    // eight envs (every episode augmented, seeds 1..=8).
+    let k = 8;
+    let eight = renderer.render(&poses[..k], &RenderSettings::default())?;
+    let seeds: Vec<Option<u64>> = (1..=k as u64).map(Some).collect();
+    let paper = byol_encoder::AugmentConfig {
+        random_conv_prob: 0.8,
+        cutout_prob: 0.8,
+        max_cutouts: 8,
+        max_cutout_px: 16,
+        ..Default::default()
+    };
+    let mix = policy_tcn::PatchMix {
+        prob: 1.0,
+        ..Default::default()
+    };
+    let none = byol_encoder::AugmentConfig {
+        random_conv_prob: 0.0,
+        cutout_prob: 0.0,
+        ..paper
+    };
+    let mut rows = eight.data.clone();
+    for (augment, patch_mix) in [
+        (paper, policy_tcn::PatchMix::default()),
+        (none, mix),
+        (paper, mix),
+    ] {
+        let cfg = policy_tcn::DaggerConfig {
+            augment,
+            patch_mix,
+            cutout_period_steps: 10,
+            ..Default::default()
+        };
+        let mut views = eight.clone();
+        cfg.augment_frames(&mut views, &seeds, 0)?;
+        rows.extend_from_slice(&views.data);
+    }
+    let grid = ImageBatch::from_raw(4 * k, 64, 64, rows)?;
+    let path = out.join(format!("render_augmentations-{track}.png"));
+    grid.upscaled(3)
+        .save_grid_png(&(0..4 * k).collect::<Vec<_>>(), k, &path)?;
+    println!(
+        "wrote {} (rows: clean | random convolution + cutout-color | patch mix | both)",
+        path.display()
+    );
     Ok(())
 }

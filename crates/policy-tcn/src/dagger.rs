@@ -479,6 +479,37 @@ impl DaggerConfig {
     }
 }
 
+impl DaggerConfig {
+    /// What the student sees of one rollout step's frames, in place: env
+    /// `i`'s frame through its episode's augmentation when
+    /// `episode_seeds[i]` is `Some` (patches of the other frames pasted
+    /// per [`DaggerConfig::patch_mix`], then random convolution and
+    /// cutout-color per [`DaggerConfig::augment`], the rectangles redrawn
+    /// per [`DaggerConfig::cutout_period_steps`]), untouched when `None`.
+    /// The same seed and step give the same view.
+    pub fn augment_frames(
+        &self,
+        images: &mut ImageBatch,
+        episode_seeds: &[Option<u64>],
+        step: usize,
+    ) -> Result<()> {
+        if episode_seeds.len() != images.n
+            || images.data.len() != images.n * images.height * images.width * 3
+        {
+            return Err(PolicyError::Config(format!(
+                "augment_frames: {} episode seeds for a batch of {} frames of {} × {} ({} bytes)",
+                episode_seeds.len(),
+                images.n,
+                images.height,
+                images.width,
+                images.data.len()
+            )));
+        }
+        augment_images(self, images, episode_seeds, step);
+        Ok(())
+    }
+}
+
 impl Dagger {
     /// A trainer for `student` over envs built from `env_cfg`, seeded.
     pub fn new(
