@@ -313,14 +313,7 @@ pub fn train(
         }
         bar.inc(1);
         all.push(st);
-        // Clean successes first; with robust or augmented selection then
-        // the probes' successes; then the clean lap time.
-        let better = match &best {
-            None => true,
-            Some((b, bp)) if report.successes != b.successes => report.successes > b.successes,
-            Some((_, bp)) if probe_ok != *bp => probe_ok > *bp,
-            Some((b, _)) => report.better_than(Some(b)),
-        };
+        let better = keeps_over(&report, probe_ok, best.as_ref().map(|(b, bp)| (b, *bp)));
         if better || rounds_dir.is_some() {
             let card = ModelCard {
                 schema_version: crate::card::CARD_SCHEMA_VERSION,
@@ -373,10 +366,94 @@ pub fn train(
     })
 }
 
+/// The selection rule of a student run: whether a round with clean
+/// evaluation `report` and `probe_ok` probe successes replaces the kept
+/// one `best` (its report and probe successes). Clean successes first;
+/// then the probes' successes (none with `select = clean`); then the clean
+/// lap time. Ties keep the earlier round.
+pub fn keeps_over(
+    report: &EvalReport,
+    probe_ok: usize,
+    best: Option<(&EvalReport, usize)>,
+) -> bool {
+    match best {
+        None => true,
+        Some((b, _)) if report.successes != b.successes => report.successes > b.successes,
+        Some((_, bp)) if probe_ok != bp => probe_ok > bp,
+        Some((b, _)) => report.better_than(Some(b)),
+    }
+}
+
+/// Flies the saved student at `weights` through the augmented-view probes
+/// of `select = augmented` for `recipe` (the recipe its card records):
+/// three runs of 10 episodes at start seeds `seed` + 2000–2002, every
+/// frame seen through the recipe's random convolution and cutout-color
+/// ([`augmented_probe_configs`], [`AugmentedViews`]). No test disturbance
+/// takes part, so the rule can be applied to the rounds of a run that
+/// kept its round by clean laps, after the fact.
+pub fn augmented_view_probes(
+    recipe: &StudentRecipe,
+    registry: &Registry,
+    weights: &Path,
+    renderer: &mut Renderer,
+) -> Result<Vec<EvalReport>> {
+    let s = setup(recipe, registry)?;
+    let tcn = TcnStudent::load(weights)
+        .with_context(|| format!("loading the student {}", weights.display()))?;
+    let encoder = Encoder::load(&s.encoder_path)
+        .with_context(|| format!("loading the encoder {}", s.encoder_path.display()))?;
+    let mut student = VisionStudent::new(tcn, encoder)?;
+    augmented_probe_configs(&s.eval)
+        .iter()
+        .map(|p| {
+            let mut views = AugmentedViews::new(
+                &mut student,
+                s.dagger.augment,
+                s.dagger.cutout_period_steps,
+                p.seed,
+            );
+            Ok(evaluate_with_renderer(&mut views, p, Some(&mut *renderer))?)
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::recipe::{StudentOverrides, load};
+
+    fn report(successes: usize, lap: f64) -> EvalReport {
+        EvalReport {
+            track: "t".into(),
+            policy: "p".into(),
+            episodes: 10,
+            successes,
+            success_rate: successes as f64 / 10.0,
+            lap_time_mean_s: (successes > 0).then_some(lap),
+            lap_time_std_s: None,
+            lap_times_s: Vec::new(),
+            failures: Vec::new(),
+            disturbances: Default::default(),
+            gate_in_view_fraction: 0.0,
+            min_gate_clearance_m: None,
+            mean_min_gate_clearance_m: None,
+            mean_gates_passed: 0.0,
+            trajectories: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn the_rule_ranks_clean_then_probes_then_lap() {
+        let kept = report(10, 2.50);
+        // More clean successes win whatever the probes.
+        assert!(!keeps_over(&report(9, 2.40), 30, Some((&kept, 0))));
+        assert!(keeps_over(&report(10, 2.60), 1, Some((&kept, 0))));
+        // Equal clean successes: probes, then the lap; ties keep the earlier.
+        assert!(!keeps_over(&report(10, 2.40), 5, Some((&kept, 6))));
+        assert!(keeps_over(&report(10, 2.49), 6, Some((&kept, 6))));
+        assert!(!keeps_over(&report(10, 2.50), 6, Some((&kept, 6))));
+        assert!(keeps_over(&report(0, 9.0), 0, None));
+    }
 
     /// Each shipped student's recipe file derives exactly the settings its
     /// model card recorded, and names the parents the card names.
