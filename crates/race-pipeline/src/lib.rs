@@ -12,6 +12,7 @@
 //!   DAgger student;
 //! - [`tables`]: the paper's evaluation grid (Tables I–III, drift);
 //!   [`encoder_report`], [`probe`]: the encoder and student analyses;
+//!   [`occlusion`]: how the tables' distractor placements cover the gates;
 //! - [`race`], [`models`], [`flight`], [`plot`], [`optimal`]: loading and
 //!   flying policies, GIFs, plots, the minimum-time reference.
 //!
@@ -33,6 +34,7 @@ pub type ExampleAllocator = mimalloc::MiMalloc;
 pub mod maneuver;
 pub mod manifest;
 pub mod models;
+pub mod occlusion;
 pub mod optimal;
 pub mod plot;
 pub mod probe;
