@@ -364,6 +364,62 @@ impl TcnStudent {
         )
     }
 
+    /// The uniform average of `models`' weights (as stochastic weight
+    /// averaging, Izmailov et al. 2018, averages checkpoints of one run),
+    /// with the input normalisation of the last one — the statistics of the
+    /// most samples when the models are successive checkpoints of one run.
+    /// Errors when `models` is empty or their configurations differ.
+    pub fn average(models: &[&TcnStudent]) -> Result<Self> {
+        let (first, last) = match (models.first(), models.last()) {
+            (Some(f), Some(l)) => (f, l),
+            _ => return Err(PolicyError::Config("average of no students".into())),
+        };
+        if let Some(m) = models.iter().find(|m| m.cfg != first.cfg) {
+            return Err(PolicyError::Config(format!(
+                "average of students with different configurations: {:?} and {:?}",
+                first.cfg, m.cfg
+            )));
+        }
+        let out = Self::new(first.cfg.clone(), 0)?;
+        {
+            let data = out
+                .varmap
+                .data()
+                .lock()
+                .map_err(|_| PolicyError::Config("var map lock poisoned".into()))?;
+            let sources = models
+                .iter()
+                .map(|m| {
+                    m.varmap
+                        .data()
+                        .lock()
+                        .map(|d| d.clone())
+                        .map_err(|_| PolicyError::Config("var map lock poisoned".into()))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            for (name, var) in data.iter() {
+                let mut sum: Option<Tensor> = None;
+                for s in &sources {
+                    let t = s
+                        .get(name)
+                        .ok_or_else(|| PolicyError::Config(format!("a student lacks `{name}`")))?
+                        .as_tensor()
+                        .clone();
+                    sum = Some(match sum {
+                        Some(acc) => (acc + t)?,
+                        None => t,
+                    });
+                }
+                if let Some(s) = sum {
+                    var.set(&(s / models.len() as f64)?)?;
+                }
+            }
+        }
+        let mut out = out;
+        out.norm = last.norm.clone();
+        Ok(out)
+    }
+
     /// Loads a student saved by [`TcnStudent::save`]; a missing tensor or
     /// one whose shape disagrees with the configuration is a typed error
     /// naming it.
@@ -468,6 +524,72 @@ impl StepHistory {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn small() -> TcnConfig {
+        TcnConfig {
+            embedding_dim: 6,
+            state_dim: 3,
+            history: 4,
+            channels: 5,
+            latent_dim: 4,
+            head_hidden: vec![4],
+            ..TcnConfig::default()
+        }
+    }
+
+    fn values(m: &TcnStudent, name: &str) -> Vec<f32> {
+        let data = m.varmap.data().lock().expect("lock");
+        data[name]
+            .as_tensor()
+            .flatten_all()
+            .and_then(|t| t.to_vec1())
+            .expect("values")
+    }
+
+    /// Every weight of the average is the mean of the models' weights; the
+    /// normalisation is the last model's; mismatched or no models are errors.
+    #[test]
+    fn average_is_the_elementwise_mean() {
+        let a = TcnStudent::new(small(), 1).expect("a");
+        let mut b = TcnStudent::new(small(), 2).expect("b");
+        b.norm.update(&[1.0; 9 * 4]);
+        let avg = TcnStudent::average(&[&a, &b]).expect("average");
+        let names: Vec<String> = a
+            .varmap
+            .data()
+            .lock()
+            .expect("lock")
+            .keys()
+            .cloned()
+            .collect();
+        assert!(names.len() > 4);
+        let mut differing = 0;
+        for name in &names {
+            let (va, vb, vm) = (values(&a, name), values(&b, name), values(&avg, name));
+            differing += usize::from(va != vb);
+            for ((x, y), m) in va.iter().zip(&vb).zip(&vm) {
+                assert!((0.5 * (x + y) - m).abs() < 1e-6, "{name}: {x}, {y} -> {m}");
+            }
+        }
+        let weights = names.iter().filter(|n| n.ends_with("weight")).count();
+        assert!(
+            weights > 0 && differing >= weights,
+            "seeds 1 and 2 drew the same weights: {differing} differ of {names:?}"
+        );
+        assert_eq!(avg.norm, b.norm);
+        let same = TcnStudent::average(&[&a]).expect("one");
+        assert_eq!(values(&same, &names[0]), values(&a, &names[0]));
+        let other = TcnStudent::new(
+            TcnConfig {
+                channels: 6,
+                ..small()
+            },
+            1,
+        )
+        .expect("other");
+        assert!(TcnStudent::average(&[&a, &other]).is_err());
+        assert!(TcnStudent::average(&[]).is_err());
+    }
 
     /// A convolution with weights drawn from a fixed seed.
     fn seeded_conv(c_in: usize, c_out: usize, k: usize, d: usize) -> CausalConv {

@@ -109,6 +109,10 @@ pub struct StudentDetails {
     pub student: TcnConfig,
     /// Per-round metrics.
     pub rounds: Vec<RoundStats>,
+    /// The rounds whose weights were averaged into this checkpoint
+    /// (`average_rounds`); empty for a kept round's own weights.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub averaged_rounds: Vec<usize>,
 }
 
 /// What an encoder run recorded.
@@ -350,6 +354,7 @@ impl From<StudentManifestV1> for ModelCard {
                 dagger: m.dagger,
                 student: m.student,
                 rounds: m.rounds,
+                averaged_rounds: Vec::new(),
             }),
         }
     }
@@ -532,13 +537,21 @@ impl ModelCard {
             "state noise unseen"
         };
         let hue = self.probes.iter().any(|p| p.disturbances.hue_shift != 0.0);
-        let select = match (s.select.as_str(), hue) {
+        let select = match (s.averaged_rounds.first(), s.averaged_rounds.last()) {
+            (Some(a), Some(b)) => format!("weights averaged over rounds {a}–{b}"),
+            _ => String::new(),
+        };
+        let kept = match (s.select.as_str(), hue) {
             ("robust", true) => "round kept with distractor, noise and hue probes",
             ("robust", false) => "round kept with distractor and noise probes",
             ("augmented", _) => "round kept by clean laps, then laps on augmented views",
             _ => "round kept by clean laps",
         };
-        format!("{visual}; {noise}; {select}")
+        if select.is_empty() {
+            format!("{visual}; {noise}; {kept}")
+        } else {
+            format!("{visual}; {noise}; {select}")
+        }
     }
 }
 

@@ -26,7 +26,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use byol_encoder::Encoder;
 use gate_render::{Renderer, RendererConfig};
 use indicatif::ProgressBar;
@@ -342,6 +342,7 @@ pub fn train(
                     dagger: s.dagger.clone(),
                     student: s.tcn.clone(),
                     rounds: all.clone(),
+                    averaged_rounds: Vec::new(),
                 }),
             };
             // Weights, configuration and card in one file, written as one unit.
@@ -415,6 +416,99 @@ pub fn augmented_view_probes(
             Ok(evaluate_with_renderer(&mut views, p, Some(&mut *renderer))?)
         })
         .collect()
+}
+
+/// The saved rounds of a run (`train_student --save-rounds DIR`): round
+/// number and weights, in round order.
+pub fn saved_rounds(dir: &Path) -> Result<Vec<(usize, PathBuf)>> {
+    let mut rounds = Vec::new();
+    for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+        let p = e?.path();
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        if let Some(r) = name
+            .strip_prefix("round-")
+            .and_then(|n| n.strip_suffix(".safetensors"))
+            .and_then(|n| n.parse::<usize>().ok())
+        {
+            rounds.push((r, p));
+        }
+    }
+    rounds.sort();
+    if rounds.is_empty() {
+        bail!(
+            "{} holds no round-<r>.safetensors (written by train_student --save-rounds)",
+            dir.display()
+        );
+    }
+    Ok(rounds)
+}
+
+/// Averages the weights of the last `last` rounds a run saved in `dir`
+/// ([`TcnStudent::average`]: stochastic weight averaging over the DAgger
+/// rounds, which continue one another's training), flies the average
+/// through the run's clean per-round evaluation (the recipe its last
+/// round's card records; no test seed) and writes it to `out` with that
+/// card, its evaluation, `averaged_rounds` and both commands. Returns the
+/// card.
+pub fn average_saved_rounds(
+    dir: &Path,
+    last: usize,
+    registry: &Registry,
+    out: &Path,
+    renderer: &mut Renderer,
+) -> Result<ModelCard> {
+    let t0 = Instant::now();
+    let rounds = saved_rounds(dir)?;
+    if last == 0 || last > rounds.len() {
+        bail!(
+            "cannot average the last {last} rounds: {} holds {} (rounds {}–{})",
+            dir.display(),
+            rounds.len(),
+            rounds[0].0,
+            rounds[rounds.len() - 1].0
+        );
+    }
+    let tail = &rounds[rounds.len() - last..];
+    let models = tail
+        .iter()
+        .map(|(_, p)| {
+            TcnStudent::load(p).with_context(|| format!("loading the round {}", p.display()))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let tcn = TcnStudent::average(&models.iter().collect::<Vec<_>>())?;
+    let last_path = &tail[tail.len() - 1].1;
+    let mut card = ModelCard::read(last_path)?;
+    let Some(CardRecipe::Student(recipe)) = card.recipe.clone() else {
+        bail!(
+            "{}: its card records no student recipe",
+            last_path.display()
+        );
+    };
+    let CardDetails::Student(details) = &mut card.details else {
+        bail!("{}: not a student's card", last_path.display());
+    };
+    details.averaged_rounds = tail.iter().map(|(r, _)| *r).collect();
+    let s = setup(&recipe, registry)?;
+    let encoder = Encoder::load(&s.encoder_path)
+        .with_context(|| format!("loading the encoder {}", s.encoder_path.display()))?;
+    let mut student = VisionStudent::new(tcn, encoder)?;
+    let report = evaluate_with_renderer(&mut student, &s.eval, Some(&mut *renderer))?;
+    card.evaluation = Some(report);
+    card.probes.clear();
+    // The run's command, then this one: both are needed to rebuild it.
+    card.provenance = Provenance {
+        command: format!(
+            "{} && {}",
+            card.provenance.command,
+            crate::manifest::command_line()
+        ),
+        seed: recipe.seed,
+        git_revision: crate::manifest::git_revision(),
+        renderer: Some(crate::manifest::renderer_label(renderer)),
+        wall_time_s: card.provenance.wall_time_s + t0.elapsed().as_secs_f64(),
+    };
+    student.tcn.save_with_card(out, Some(&card.to_json()))?;
+    Ok(card)
 }
 
 #[cfg(test)]
