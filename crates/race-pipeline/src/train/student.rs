@@ -516,6 +516,36 @@ mod tests {
     use super::*;
     use crate::recipe::{StudentOverrides, load};
 
+    /// Rounds sort by number (10 after 9), other files are skipped, and a
+    /// directory without rounds is an error naming it.
+    #[test]
+    fn saved_rounds_sort_numerically() {
+        let dir = std::env::temp_dir().join(format!("saved-rounds-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        assert!(
+            saved_rounds(&dir)
+                .unwrap_err()
+                .to_string()
+                .contains("no round-")
+        );
+        for name in [
+            "round-10.safetensors",
+            "round-9.safetensors",
+            "round-2.safetensors",
+            "round-9-manifest.json",
+            "selection.json",
+        ] {
+            std::fs::write(dir.join(name), b"").unwrap();
+        }
+        let r: Vec<usize> = saved_rounds(&dir)
+            .unwrap()
+            .iter()
+            .map(|(r, _)| *r)
+            .collect();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(r, vec![2, 9, 10]);
+    }
+
     fn report(successes: usize, lap: f64) -> EvalReport {
         EvalReport {
             track: "t".into(),
