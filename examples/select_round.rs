@@ -25,7 +25,7 @@ use gate_render::{Renderer, RendererConfig};
 use race_env::EvalReport;
 use race_pipeline::card::{CardDetails, CardRecipe, ModelCard};
 use race_pipeline::registry::Registry;
-use race_pipeline::train::student::{augmented_view_probes, keeps_over};
+use race_pipeline::train::student::{augmented_view_probes, keeps_over, saved_rounds};
 use serde::Serialize;
 
 /// Apply the student selection rules to a run's saved rounds.
@@ -63,18 +63,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     let registry = Registry::shipped()?;
     let mut saved = Vec::new();
-    for entry in std::fs::read_dir(&cli.rounds)
-        .with_context(|| format!("reading {}", cli.rounds.display()))?
-    {
-        let path = entry?.path();
-        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-        let Some(r) = name
-            .strip_prefix("round-")
-            .and_then(|n| n.strip_suffix(".safetensors"))
-            .and_then(|n| n.parse::<usize>().ok())
-        else {
-            continue;
-        };
+    for (r, path) in saved_rounds(&cli.rounds)? {
         let card = ModelCard::read(&path)?;
         let Some(eval) = card.evaluation.clone() else {
             bail!("{}: the card has no clean evaluation", path.display());
@@ -91,13 +80,6 @@ fn main() -> Result<()> {
         };
         saved.push((r, path, eval, recipe, recorded));
     }
-    if saved.is_empty() {
-        bail!(
-            "{}: no round-<r>.safetensors (written by train_student --save-rounds)",
-            cli.rounds.display()
-        );
-    }
-    saved.sort_by_key(|s| s.0);
     let most = saved.iter().map(|s| s.2.successes).max().unwrap_or(0);
     let mut renderer = Renderer::new(RendererConfig::default())?;
     let mut rounds = Vec::new();
