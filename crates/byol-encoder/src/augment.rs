@@ -11,7 +11,21 @@
 //!
 //! Neither is one of the test-time disturbances (hue shift, brightness,
 //! blue boxes, random objects); those are never used for training.
+//!
+//! A third, off by default and not the paper's: **copy-paste of other
+//! views** ([`augment_batch_labelled`], `AugmentConfig::paste_prob`), in
+//! the spirit of CutMix (Yun et al. 2019) and simple copy-paste (Ghiasi et
+//! al. 2021). Rectangles of other images of the batch are pasted at random
+//! places, before the two augmentations above, and the detection labels
+//! follow: a gate of the source whose box lies wholly inside the pasted
+//! rectangle is a gate of the view (moved with it), a gate cut by the
+//! rectangle's edge is a fragment and stays unlabelled (a negative), a gate
+//! of the view the rectangle covers wholly is gone, one it covers by more
+//! than half is marked occluded (ignored by the loss). The pieces of frames
+//! it scatters are what the test's blue boxes resemble; nothing of the test
+//! disturbances is rendered for it.
 
+use gate_render::GateTruth;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -32,6 +46,16 @@ pub struct AugmentConfig {
     pub min_cutout_px: usize,
     /// Largest rectangle side in pixels (default: 20).
     pub max_cutout_px: usize,
+    /// Probability that a view gets rectangles of other views of the batch
+    /// pasted in ([`augment_batch_labelled`]; default: 0, off as in the
+    /// paper; [`augment_batch`] never pastes).
+    pub paste_prob: f32,
+    /// Most pasted rectangles per view (default: 3).
+    pub max_pastes: usize,
+    /// Smallest pasted rectangle side in pixels (default: 8).
+    pub min_paste_px: usize,
+    /// Largest pasted rectangle side in pixels (default: 24).
+    pub max_paste_px: usize,
 }
 
 impl Default for AugmentConfig {
@@ -42,6 +66,10 @@ impl Default for AugmentConfig {
             max_cutouts: 3,
             min_cutout_px: 4,
             max_cutout_px: 20,
+            paste_prob: 0.0,
+            max_pastes: 3,
+            min_paste_px: 8,
+            max_paste_px: 24,
         }
     }
 }
@@ -116,7 +144,9 @@ pub fn cutout_color(img: &mut [f32], h: usize, w: usize, cfg: &AugmentConfig, rn
 
 /// One augmented view of every image of an `[n, h, w, 3]` batch; image `i`
 /// draws from a generator seeded by `(seed, i)`, so the result does not
-/// depend on the thread count.
+/// depend on the thread count. Random convolution and cutout-color only:
+/// `cfg.paste_prob` is ignored (pasting needs the labels,
+/// [`augment_batch_labelled`]).
 pub fn augment_batch(
     images: &[f32],
     n: usize,
@@ -130,15 +160,156 @@ pub fn augment_batch(
     out.par_chunks_mut(len)
         .take(n)
         .enumerate()
-        .for_each(|(i, img)| {
-            let mut rng =
-                SmallRng::seed_from_u64(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-            if rng.random::<f32>() < cfg.random_conv_prob {
-                random_convolution(img, h, w, &mut rng);
-            }
-            if rng.random::<f32>() < cfg.cutout_prob {
-                cutout_color(img, h, w, cfg, &mut rng);
-            }
-        });
+        .for_each(|(i, img)| convolve_and_cut(img, h, w, cfg, image_rng(seed, i)));
     out
+}
+
+fn image_rng(seed: u64, i: usize) -> SmallRng {
+    SmallRng::seed_from_u64(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+}
+
+fn convolve_and_cut(img: &mut [f32], h: usize, w: usize, cfg: &AugmentConfig, mut rng: SmallRng) {
+    if rng.random::<f32>() < cfg.random_conv_prob {
+        random_convolution(img, h, w, &mut rng);
+    }
+    if rng.random::<f32>() < cfg.cutout_prob {
+        cutout_color(img, h, w, cfg, &mut rng);
+    }
+}
+
+/// One augmented view of every image of an `[n, h, w, 3]` batch with its
+/// detection labels: with probability `cfg.paste_prob` 1 to
+/// `cfg.max_pastes` rectangles of other images of the batch are pasted in
+/// (labels moved, cut or covered as the module docs say), then the view
+/// gets [`augment_batch`]'s random convolution and cutout-color, drawn
+/// exactly as there (the pastes draw from a generator of their own, so
+/// with `paste_prob = 0` the images equal [`augment_batch`]'s bit for bit
+/// and the labels are `truth`'s). Independent of the thread count.
+///
+/// # Panics
+/// If `images` holds fewer than `n` images of `h × w × 3` or `truth` has
+/// fewer than `n` entries.
+pub fn augment_batch_labelled(
+    images: &[f32],
+    truth: &[Vec<GateTruth>],
+    n: usize,
+    h: usize,
+    w: usize,
+    cfg: &AugmentConfig,
+    seed: u64,
+) -> (Vec<f32>, Vec<Vec<GateTruth>>) {
+    let len = h * w * 3;
+    assert!(
+        images.len() >= n * len && truth.len() >= n,
+        "augment_batch_labelled: {n} images of {h}×{w}×3 need {} floats and {n} label lists, got {} and {}",
+        n * len,
+        images.len(),
+        truth.len()
+    );
+    let mut out = images[..n * len].to_vec();
+    let mut labels: Vec<Vec<GateTruth>> = truth[..n].to_vec();
+    out.par_chunks_mut(len)
+        .zip(labels.par_iter_mut())
+        .enumerate()
+        .for_each(|(i, (img, lab))| {
+            if cfg.paste_prob > 0.0 && n > 1 {
+                let mut rng = SmallRng::seed_from_u64(
+                    seed ^ 0xC0FF_EE00_D15E_A5E5 ^ (i as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93),
+                );
+                if rng.random::<f32>() < cfg.paste_prob {
+                    let pastes = rng.random_range(1..=cfg.max_pastes.max(1));
+                    for _ in 0..pastes {
+                        let j = (i + rng.random_range(1..n)) % n;
+                        paste_one(
+                            img,
+                            lab,
+                            &images[j * len..][..len],
+                            &truth[j],
+                            h,
+                            w,
+                            cfg,
+                            &mut rng,
+                        );
+                    }
+                }
+            }
+            convolve_and_cut(img, h, w, cfg, image_rng(seed, i));
+        });
+    (out, labels)
+}
+
+/// Pastes one random rectangle of `src` (labels `src_truth`) into `img`
+/// (labels `lab`) at a random place.
+#[allow(clippy::too_many_arguments)]
+fn paste_one(
+    img: &mut [f32],
+    lab: &mut Vec<GateTruth>,
+    src: &[f32],
+    src_truth: &[GateTruth],
+    h: usize,
+    w: usize,
+    cfg: &AugmentConfig,
+    rng: &mut SmallRng,
+) {
+    let lo = cfg.min_paste_px.max(1);
+    let hi = cfg.max_paste_px.max(lo);
+    let rw = rng.random_range(lo..=hi).min(w);
+    let rh = rng.random_range(lo..=hi).min(h);
+    let (sx, sy) = (rng.random_range(0..=w - rw), rng.random_range(0..=h - rh));
+    let (dx, dy) = (rng.random_range(0..=w - rw), rng.random_range(0..=h - rh));
+    for y in 0..rh {
+        let s = ((sy + y) * w + sx) * 3;
+        let d = ((dy + y) * w + dx) * 3;
+        img[d..d + rw * 3].copy_from_slice(&src[s..s + rw * 3]);
+    }
+    let dst_rect = [dx as f32, dy as f32, (dx + rw) as f32, (dy + rh) as f32];
+    // The view's own gates under the rectangle.
+    lab.retain_mut(|g| {
+        if !g.in_frame {
+            return true;
+        }
+        let covered = overlap_area(g.bbox_px, dst_rect);
+        let area = box_area(g.bbox_px);
+        if area > 0.0 && covered >= area {
+            return false;
+        }
+        if covered > 0.5 * area {
+            g.occluded = true;
+        }
+        true
+    });
+    // Whole gates of the source inside the rectangle, moved with it.
+    let src_rect = [sx as f32, sy as f32, (sx + rw) as f32, (sy + rh) as f32];
+    let (tx, ty) = (dx as f32 - sx as f32, dy as f32 - sy as f32);
+    let (wf, hf) = (w as f32, h as f32);
+    for g in src_truth {
+        let [x0, y0, x1, y1] = g.bbox_px;
+        let interior = x0 > 0.0 && y0 > 0.0 && x1 < wf && y1 < hf;
+        let inside =
+            x0 >= src_rect[0] && y0 >= src_rect[1] && x1 <= src_rect[2] && y1 <= src_rect[3];
+        if g.in_frame && interior && inside {
+            let mut m = *g;
+            m.bbox_px = [x0 + tx, y0 + ty, x1 + tx, y1 + ty];
+            for c in &mut m.corners_px {
+                c.x += tx;
+                c.y += ty;
+            }
+            m.center_normalized.x += 2.0 * tx / wf;
+            m.center_normalized.y += 2.0 * ty / hf;
+            lab.push(m);
+        }
+    }
+}
+
+fn box_area(b: [f32; 4]) -> f32 {
+    (b[2] - b[0]).max(0.0) * (b[3] - b[1]).max(0.0)
+}
+
+fn overlap_area(a: [f32; 4], b: [f32; 4]) -> f32 {
+    box_area([
+        a[0].max(b[0]),
+        a[1].max(b[1]),
+        a[2].min(b[2]),
+        a[3].min(b[3]),
+    ])
 }

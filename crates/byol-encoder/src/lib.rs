@@ -11,7 +11,9 @@ pub mod error;
 pub mod infer;
 pub mod train;
 
-pub use augment::{AugmentConfig, augment_batch, cutout_color, random_convolution};
+pub use augment::{
+    AugmentConfig, augment_batch, augment_batch_labelled, cutout_color, random_convolution,
+};
 pub use byol::{Mlp, byol_loss, ema_tau, ema_update};
 pub use dataset::{Dataset, DatasetManifest, ShardLabels, ShardWriter};
 pub use detect::{

@@ -8,8 +8,9 @@
 //!
 //! with `f` the detector's embedding, `g` the projector, `q` the predictor,
 //! `ξ` the target network (an EMA of `f` and `g`) and `ℓ = 2 − 2 cos`. The
-//! detection labels are the renderer's ground truth, which neither
-//! augmentation moves.
+//! detection labels are the renderer's ground truth, which neither of the
+//! paper's augmentations moves (the optional copy-paste of other views,
+//! `AugmentConfig::paste_prob`, moves them with the pasted pixels).
 //!
 //! Defaults and why: `byol_weight = 1` (the BYOL loss lives in [0, 4] and
 //! the detection loss is of the same order after the first epoch, so
@@ -24,7 +25,7 @@ use gate_render::GateTruth;
 use learn_core::LrSchedule;
 use serde::{Deserialize, Serialize};
 
-use crate::augment::{AugmentConfig, augment_batch};
+use crate::augment::{AugmentConfig, augment_batch_labelled};
 use crate::byol::{Mlp, byol_loss, ema_tau, ema_update};
 use crate::detect::{
     DetectionConfig, DetectionMetrics, MetricsAccumulator, Targets, decode, detection_loss,
@@ -261,21 +262,23 @@ impl Trainer {
             });
         }
         let step_seed = self.seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ (self.step as u64);
-        let v1 = augment_batch(images, n, s, s, &self.cfg.augment, step_seed);
-        let v2 = augment_batch(
+        let aug = &self.cfg.augment;
+        let (v1, t1) = augment_batch_labelled(images, truth, n, s, s, aug, step_seed);
+        let (v2, t2) = augment_batch_labelled(
             images,
+            truth,
             n,
             s,
             s,
-            &self.cfg.augment,
+            aug,
             step_seed ^ 0xA5A5_A5A5_5A5A_5A5A,
         );
         let dev = self.online.device().clone();
         let mut both = v1;
         both.extend_from_slice(&v2);
         let x = Tensor::from_vec(both, (2 * n, s, s, 3), &dev)?;
-        let mut truth2 = truth.to_vec();
-        truth2.extend_from_slice(truth);
+        let mut truth2 = t1;
+        truth2.extend(t2);
         let targets = Targets::build(&truth2, self.online.config(), &self.cfg.detection);
         let net: &GateEncoder = self.online.net();
         let heads = net.forward(&x)?;

@@ -467,6 +467,8 @@ recipe! {
         width: f64,
         /// Centre-sampling radius of the detection targets in strides (default: 0, the centre cell only; `byol_encoder::DetectionConfig::center_radius`).
         center_radius: f32,
+        /// Probability that a training view gets rectangles of other views of the batch pasted in, labels moved with them (default: 0, as in the paper; `byol_encoder::AugmentConfig::paste_prob`).
+        paste_prob: f32,
     }
 }
 
@@ -491,6 +493,9 @@ impl Recipe for EncoderRecipe {
         }
         if let Some(r) = self.center_radius {
             non_negative("center_radius", r.into())?;
+        }
+        if let Some(p) = self.paste_prob {
+            probability("paste_prob", p.into())?;
         }
         Ok(())
     }

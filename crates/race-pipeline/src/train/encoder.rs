@@ -36,6 +36,9 @@ pub fn configs(recipe: &EncoderRecipe) -> (TrainConfig, EncoderConfig) {
     if let Some(r) = recipe.center_radius {
         train.detection.center_radius = r;
     }
+    if let Some(p) = recipe.paste_prob {
+        train.augment.paste_prob = p;
+    }
     let mut enc = EncoderConfig::default();
     if let Some(w) = recipe.width {
         enc = enc.scaled(w);
