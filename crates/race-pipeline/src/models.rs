@@ -32,6 +32,32 @@ impl LoadedStudent {
             self.encoder_path.display()
         )
     }
+
+    /// What the student saw in training ([`ModelCard::training_exposure`]),
+    /// with what its frozen encoder saw beyond the paper's augmentations
+    /// when its card says so (rectangles of other views pasted in,
+    /// `byol_encoder::AugmentConfig::paste_prob`).
+    pub fn exposure(&self) -> String {
+        let own = self.card.training_exposure();
+        match encoder_paste_prob(&self.encoder_path) {
+            Some(p) => format!(
+                "{own}; its encoder trained with rectangles of other views pasted in (p = {p})"
+            ),
+            None => own,
+        }
+    }
+}
+
+/// The copy-paste probability the encoder at `path` was trained with, if
+/// its card records one above 0.
+fn encoder_paste_prob(path: &Path) -> Option<f32> {
+    let card = ModelCard::read(path).ok()?;
+    match card.details {
+        crate::card::CardDetails::Encoder(d) if d.training.augment.paste_prob > 0.0 => {
+            Some(d.training.augment.paste_prob)
+        }
+        _ => None,
+    }
 }
 
 /// The weights of the shipped student of `track`, if one is registered.
@@ -147,6 +173,8 @@ mod tests {
                 exposure.contains("visual disturbances unseen"),
                 "{exposure}"
             );
+            // Its encoder pasted nothing: nothing is added.
+            assert_eq!(s.exposure(), exposure);
             let (t, _) = teacher_model_of(&r, &s.path).unwrap();
             assert_eq!(t, shipped_teacher_path(&r, track).unwrap());
             // The second set saw them and says so.
@@ -177,5 +205,23 @@ mod tests {
             );
         }
         assert!(training_exposure(Path::new("/nonexistent/x.safetensors")).starts_with("unknown"));
+    }
+
+    #[test]
+    fn an_encoder_trained_with_pastes_is_named_by_its_card() {
+        let r = Registry::shipped().unwrap();
+        let shipped = r.resolve("encoder");
+        assert_eq!(encoder_paste_prob(&shipped), None);
+        let mut card = ModelCard::read(&shipped).unwrap();
+        let crate::card::CardDetails::Encoder(d) = &mut card.details else {
+            panic!("the shipped encoder's card is an encoder's");
+        };
+        d.training.augment.paste_prob = 0.5;
+        let p = with_card("pasted-encoder", &card.to_json());
+        assert_eq!(encoder_paste_prob(&p), Some(0.5));
+        assert_eq!(
+            encoder_paste_prob(Path::new("/nonexistent/e.safetensors")),
+            None
+        );
     }
 }

@@ -92,7 +92,7 @@ pub fn choose_policy(
                 let s = student_from(registry, p)?;
                 let description = vec![
                     format!("policy: {}", s.describe()),
-                    format!("trained with: {}", s.card.training_exposure()),
+                    format!("trained with: {}", s.exposure()),
                 ];
                 Ok(ChosenPolicy {
                     policy: Box::new(s.student),

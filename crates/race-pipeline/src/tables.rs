@@ -454,7 +454,7 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
         };
         let student_path = loaded.as_ref().map(|l| l.path.clone());
         if let Some(l) = &loaded {
-            res.student_training = Some(l.card.training_exposure());
+            res.student_training = Some(l.exposure());
             res.student_path = Some(shown(&l.path, registry));
         }
         let mut student = loaded.map(|l| l.student);
