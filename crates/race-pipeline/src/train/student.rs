@@ -651,11 +651,12 @@ mod tests {
             assert_eq!(p.render.brightness, s.eval.render.brightness);
             assert_eq!(p.env.disturbances.state_noise_std, 0.0);
         }
+        // A recipe that keeps its round by clean laps flies no probe.
         let clean = setup(
             &load(
                 Path::new(concat!(
                     env!("CARGO_MANIFEST_DIR"),
-                    "/../../configs/recipes/student-circle-unseen.toml"
+                    "/../../configs/recipes/student-figure8-unseen.toml"
                 )),
                 &StudentOverrides::default(),
             )
