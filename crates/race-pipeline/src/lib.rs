@@ -13,6 +13,8 @@
 //! - [`tables`]: the paper's evaluation grid (Tables I–III, drift);
 //!   [`encoder_report`], [`probe`]: the encoder and student analyses;
 //!   [`occlusion`]: how the tables' distractor placements cover the gates;
+//!   [`compare`]: two arms of students (one per seed) compared on their
+//!   tables, with a permutation test;
 //! - [`race`], [`models`], [`flight`], [`plot`], [`optimal`]: loading and
 //!   flying policies, GIFs, plots, the minimum-time reference.
 //!
@@ -23,6 +25,7 @@
 
 pub mod card;
 pub mod cli;
+pub mod compare;
 pub mod encoder_report;
 pub mod flight;
 
