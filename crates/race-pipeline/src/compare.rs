@@ -79,12 +79,19 @@ pub struct StudentTables {
     pub cells: BTreeMap<String, CellView>,
 }
 
+/// Splits `PATH@TRACK` into the path and the track (`PATH` alone: no
+/// track; an `@` inside a directory name is part of the path).
+fn split_spec(spec: &str) -> (&str, Option<&str>) {
+    match spec.rsplit_once('@') {
+        Some((p, t)) if !t.contains('/') => (p, Some(t)),
+        _ => (spec, None),
+    }
+}
+
 /// Reads one tables file: `PATH` (a file with one track) or `PATH@TRACK`.
 pub fn load(spec: &str) -> Result<StudentTables> {
-    let (path, track) = match spec.rsplit_once('@') {
-        Some((p, t)) if !t.contains('/') => (PathBuf::from(p), Some(t.to_string())),
-        _ => (PathBuf::from(spec), None),
-    };
+    let (path, track) = split_spec(spec);
+    let (path, track) = (PathBuf::from(path), track.map(str::to_string));
     let text = std::fs::read_to_string(&path)
         .with_context(|| format!("reading tables file {}", path.display()))?;
     let mut tracks: BTreeMap<String, TrackView> =
@@ -272,8 +279,13 @@ pub const MAX_EXACT_PERMUTATIONS: u64 = 2_000_000;
 /// Exchanges sampled when there are more than [`MAX_EXACT_PERMUTATIONS`].
 pub const SAMPLED_PERMUTATIONS: u64 = 200_000;
 
+/// C(n, k), saturating at `u64::MAX` (then the test samples).
 fn binomial(n: usize, k: usize) -> u64 {
-    (0..k).fold(1u64, |acc, i| acc * (n - i) as u64 / (i + 1) as u64)
+    let c = (0..k).try_fold(1u128, |acc, i| {
+        acc.checked_mul((n - i) as u128)
+            .map(|x| x / (i + 1) as u128)
+    });
+    c.and_then(|c| u64::try_from(c).ok()).unwrap_or(u64::MAX)
 }
 
 /// All subsets of `k` of `0..n`, as index lists.
@@ -511,10 +523,7 @@ pub fn compare(
 }
 
 fn file_name(source: &str) -> String {
-    let (path, track) = match source.rsplit_once('@') {
-        Some((p, t)) if !t.contains('/') => (p, Some(t)),
-        _ => (source, None),
-    };
+    let (path, track) = split_spec(source);
     let name = Path::new(path)
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
