@@ -21,9 +21,15 @@
 //! offsets from the cell centre in units of `4 s`.
 //!
 //! The loss is the objectness BCE summed over cells and averaged over
-//! images, plus `box_weight` times the box smooth-L1 and `corner_weight`
+//! images, plus `box_weight` times the box loss and `corner_weight`
 //! times the corner smooth-L1, both averaged over positives (corners only
-//! where all four are in front of the camera).
+//! where all four are in front of the camera). The box loss is the
+//! smooth-L1 of the four box outputs ([`BoxLoss::SmoothL1`], the default)
+//! or 1 − GIoU of the decoded box against the gate's
+//! ([`BoxLoss::Giou`], Rezatofighi et al. 2019, as YOLOv5's CIoU and
+//! YOLOv8's are IoU losses): the smooth-L1's gradient vanishes for small
+//! errors, while AP50 counts a box 20 % too wide on a small gate as a
+//! miss.
 
 use candle_core::Tensor;
 use gate_render::GateTruth;
@@ -53,6 +59,59 @@ pub struct DetectionConfig {
     /// a gate's box centre on both axes, and inside its box, are positives
     /// too; 0 assigns the centre cell only (default: 0).
     pub center_radius: f32,
+    /// The box regression's loss (default: smooth-L1).
+    pub box_loss: BoxLoss,
+    /// IoU-aware objectness: a positive cell's objectness target is the
+    /// IoU of its predicted box with the gate's (held constant), not 1, as
+    /// YOLOv5's is, so that the score ranks detections by how well they
+    /// place the box — AP ranks by the score, and non-maximum suppression
+    /// keeps the best-scored box (default: false).
+    pub iou_objectness: bool,
+    /// IoU a detection needs with a gate to match it in the metrics
+    /// (default: 0.5, AP50; a lower value separates finding a gate from
+    /// placing its box).
+    pub match_iou: f32,
+}
+
+/// The loss of the box regression.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BoxLoss {
+    /// Smooth-L1 (β = 1) of `(dx, dy, ln w/s, ln h/s)` against the targets.
+    #[default]
+    SmoothL1,
+    /// 1 − GIoU of the decoded box against the gate's box.
+    Giou,
+}
+
+impl BoxLoss {
+    /// The spelling of recipes and flags (`smooth-l1`, `giou`).
+    pub fn label(self) -> &'static str {
+        match self {
+            BoxLoss::SmoothL1 => "smooth-l1",
+            BoxLoss::Giou => "giou",
+        }
+    }
+}
+
+impl std::fmt::Display for BoxLoss {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.label())
+    }
+}
+
+impl std::str::FromStr for BoxLoss {
+    type Err = EncoderError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "smooth-l1" => Ok(BoxLoss::SmoothL1),
+            "giou" => Ok(BoxLoss::Giou),
+            other => Err(EncoderError::Config {
+                field: "box_loss",
+                reason: format!("must be `smooth-l1` or `giou`, got `{other}`"),
+            }),
+        }
+    }
 }
 
 impl Default for DetectionConfig {
@@ -65,6 +124,9 @@ impl Default for DetectionConfig {
             conf_threshold: 0.5,
             nms_iou: 0.5,
             center_radius: 0.0,
+            box_loss: BoxLoss::SmoothL1,
+            iou_objectness: false,
+            match_iou: 0.5,
         }
     }
 }
@@ -232,6 +294,37 @@ fn smooth_l1(d: &Tensor) -> candle_core::Result<Tensor> {
     (m.sqr()? * 0.5)? + (a - m)?
 }
 
+/// GIoU, `[m]`, of boxes given as `(dx, dy, ln w, ln h)` rows `[m, 4]`
+/// (centre offset and log size in one unit, as the head predicts them)
+/// against target rows of the same form. The predicted log sizes are
+/// clamped to ±10, as [`decode`] clamps them, so no row overflows.
+pub fn giou(pred: &Tensor, target: &Tensor) -> candle_core::Result<Tensor> {
+    Ok(box_overlap(pred, target)?.1)
+}
+
+/// IoU and GIoU, each `[m]`, of [`giou`]'s rows.
+fn box_overlap(pred: &Tensor, target: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
+    let corners = |b: &Tensor, clamp: bool| -> candle_core::Result<(Tensor, Tensor, Tensor)> {
+        let c = b.narrow(1, 0, 2)?;
+        let ls = b.narrow(1, 2, 2)?;
+        let ls = if clamp { ls.clamp(-10f32, 10f32)? } else { ls };
+        let half = (ls.exp()? * 0.5)?;
+        Ok(((&c - &half)?, (&c + &half)?, (&half * 2.0)?))
+    };
+    let (p0, p1, ps) = corners(pred, true)?;
+    let (t0, t1, ts) = corners(target, false)?;
+    let area =
+        |s: &Tensor| -> candle_core::Result<Tensor> { s.narrow(1, 0, 1)?.mul(&s.narrow(1, 1, 1)?) };
+    let inter_wh = (p1.minimum(&t1)? - p0.maximum(&t0)?)?.relu()?;
+    let inter = area(&inter_wh)?;
+    let union = ((area(&ps)? + area(&ts)?)? - &inter)?;
+    let hull = area(&(p1.maximum(&t1)? - p0.minimum(&t0)?)?)?;
+    let iou = inter.div(&union)?;
+    let m = pred.dim(0)?;
+    let giou = (&iou - ((&hull - &union)?.div(&hull)?))?.reshape(m)?;
+    Ok((iou.reshape(m)?, giou))
+}
+
 /// The detection loss of `heads` against `targets`.
 pub fn detection_loss(
     heads: &HeadOutputs,
@@ -258,18 +351,41 @@ pub fn detection_loss(
         let out = out.reshape((m, HEAD_CHANNELS))?;
         let logit = out.narrow(1, 0, 1)?.reshape(m)?;
         let y = Tensor::from_slice(&targets.obj[l], m, &dev)?;
+        let tb = Tensor::from_slice(&targets.boxes[l], (m, 4), &dev)?;
+        let overlap = match (det.box_loss, det.iou_objectness) {
+            (BoxLoss::SmoothL1, false) => None,
+            _ => Some(box_overlap(&out.narrow(1, 1, 4)?, &tb)?),
+        };
+        // The objectness target: 1 at a positive, or with `iou_objectness`
+        // the IoU of its predicted box (no gradient through the target).
+        let y_obj = match &overlap {
+            Some((iou, _)) if det.iou_objectness => (&y * iou.detach().clamp(0f32, 1f32)?)?,
+            _ => y.clone(),
+        };
         // BCE with logits: softplus(x) − y·x, softplus stable as
         // relu(x) + ln(1 + e^{−|x|}).
         let softplus = (logit.relu()? + (logit.abs()?.neg()?.exp()? + 1.0)?.log()?)?;
-        let bce = (softplus - (&y * &logit)?)?.sum_all()?;
+        let bce = (softplus - (&y_obj * &logit)?)?.sum_all()?;
         obj_sum = Some(match obj_sum {
             Some(s) => (s + bce)?,
             None => bce,
         });
         let mask = y.reshape((m, 1))?;
-        let tb = Tensor::from_slice(&targets.boxes[l], (m, 4), &dev)?;
-        let db = (out.narrow(1, 1, 4)? - tb)?;
-        let lb = smooth_l1(&db)?.broadcast_mul(&mask)?.sum_all()?;
+        let lb = match (det.box_loss, overlap) {
+            (BoxLoss::Giou, Some((_, giou))) => {
+                // Per positive 4 · (1 − GIoU), so that the mean over 4 × the
+                // positives below is 1 − GIoU per positive.
+                ((giou.neg()? + 1.0)? * 4.0)?
+                    .reshape((m, 1))?
+                    .broadcast_mul(&mask)?
+                    .sum_all()?
+            }
+            _ => {
+                let db = (out.narrow(1, 1, 4)? - tb)?;
+                // Summed over the four outputs: the mean below divides by 4.
+                smooth_l1(&db)?.broadcast_mul(&mask)?.sum_all()?
+            }
+        };
         box_sum = Some(match box_sum {
             Some(s) => (s + lb)?,
             None => lb,
@@ -385,7 +501,8 @@ pub struct DetectionMetrics {
     pub images: usize,
     /// Positive ground-truth gates.
     pub gates: usize,
-    /// Average precision at IoU 0.5 (all-point interpolation).
+    /// Average precision at the matching IoU (0.5 by default, AP50;
+    /// all-point interpolation).
     pub ap50: f64,
     /// Precision at the confidence threshold.
     pub precision: f64,
@@ -501,7 +618,7 @@ impl MetricsAccumulator {
         for d in sorted {
             // Best unmatched positive, else any ignored gate it overlaps.
             let mut best = None;
-            let mut best_iou = 0.5f32;
+            let mut best_iou = self.det.match_iou;
             for (k, t) in truth.iter().enumerate() {
                 if roles[k] == GateRole::Positive && !matched[k] {
                     let v = iou(&d.bbox_px, &t.bbox_px);
@@ -529,11 +646,9 @@ impl MetricsAccumulator {
                         self.corner_err_n += 1;
                     }
                 }
-            } else if truth
-                .iter()
-                .zip(&roles)
-                .any(|(t, r)| *r == GateRole::Ignored && iou(&d.bbox_px, &t.bbox_px) >= 0.5)
-                || !self.in_range(detection_size_px(d))
+            } else if truth.iter().zip(&roles).any(|(t, r)| {
+                *r == GateRole::Ignored && iou(&d.bbox_px, &t.bbox_px) >= self.det.match_iou
+            }) || !self.in_range(detection_size_px(d))
             {
                 // Detecting an ignored gate is neither right nor wrong, nor
                 // is a detection of a size not scored.

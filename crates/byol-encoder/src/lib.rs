@@ -17,8 +17,8 @@ pub use augment::{
 pub use byol::{Mlp, byol_loss, ema_tau, ema_update};
 pub use dataset::{Dataset, DatasetManifest, ShardLabels, ShardWriter};
 pub use detect::{
-    Detection, DetectionConfig, DetectionLoss, DetectionMetrics, GateRole, MetricsAccumulator,
-    Targets, decode, detection_loss, gate_size_px, iou,
+    BoxLoss, Detection, DetectionConfig, DetectionLoss, DetectionMetrics, GateRole,
+    MetricsAccumulator, Targets, decode, detection_loss, gate_size_px, giou, iou,
 };
 pub use encoder::{
     Encoder, EncoderConfig, GateEncoder, HEAD_CHANNELS, HeadOutputs, LEVELS, STRIDES,

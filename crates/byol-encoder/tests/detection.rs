@@ -220,3 +220,106 @@ fn centre_sampling_assigns_the_neighbouring_cells() {
     let t = Targets::build(&[vec![a, b]], &enc, &DetectionConfig::default());
     assert_eq!(t.positives, 2);
 }
+
+/// GIoU against values worked by hand, and the GIoU box loss: zero for the
+/// exact box, larger the further the box is off.
+#[test]
+fn giou_by_hand_and_as_the_box_loss() {
+    let rows =
+        |v: &[[f32; 4]]| Tensor::from_vec(v.concat(), (v.len(), 4), &Device::Cpu).expect("tensor");
+    // (dx, dy, ln w, ln h): a unit box at the origin against itself, one
+    // shifted by half its width (IoU 1/3, hull = union: GIoU 1/3), and one
+    // of side 1 two units away (IoU 0, hull 3 × 1, union 2: GIoU −1/3).
+    let target = rows(&[[0.0; 4], [0.0; 4], [0.0; 4]]);
+    let pred = rows(&[[0.0; 4], [0.5, 0.0, 0.0, 0.0], [2.0, 0.0, 0.0, 0.0]]);
+    let g = byol_encoder::giou(&pred, &target)
+        .expect("giou")
+        .to_vec1::<f32>()
+        .expect("v");
+    for (got, want) in g.iter().zip([1.0, 1.0 / 3.0, -1.0 / 3.0]) {
+        assert!((got - want).abs() < 1e-6, "{g:?}");
+    }
+    // A box twice as wide: IoU 1/2, hull = union.
+    let wide = rows(&[[0.0, 0.0, 2f32.ln(), 0.0]]);
+    let g = byol_encoder::giou(&wide, &rows(&[[0.0; 4]])).expect("giou");
+    assert!((g.to_vec1::<f32>().expect("v")[0] - 0.5).abs() < 1e-6);
+
+    let enc = EncoderConfig::default();
+    let det = DetectionConfig {
+        box_loss: byol_encoder::BoxLoss::Giou,
+        ..Default::default()
+    };
+    let truth = vec![vec![gate(10.0, 12.0, 30.0, 28.0)]];
+    let t = Targets::build(&truth, &enc, &det);
+    let heads = perfect_heads(&t, &enc);
+    let boxes = |t: &Targets| {
+        detection_loss(&heads, t, &det)
+            .expect("loss")
+            .boxes
+            .to_scalar::<f32>()
+            .expect("s")
+    };
+    assert!(boxes(&t).abs() < 1e-6, "exact box: {}", boxes(&t));
+    let shifted = |by: f32| {
+        let mut s = t.clone();
+        for l in 0..3 {
+            for (c, o) in s.obj[l].iter().enumerate() {
+                if *o > 0.5 {
+                    s.boxes[l][c * 4] += by;
+                }
+            }
+        }
+        s
+    };
+    let (near, far) = (boxes(&shifted(0.1)), boxes(&shifted(0.4)));
+    assert!(near > 0.01 && far > 2.0 * near, "near {near} far {far}");
+    // IoU-aware objectness: the exact box keeps the objectness target 1;
+    // a box off by 0.4 of a stride lowers it, and the confident logit of
+    // the perfect heads then costs more.
+    let iou_obj = DetectionConfig {
+        iou_objectness: true,
+        ..det
+    };
+    let objectness = |d: &DetectionConfig, t: &Targets| {
+        detection_loss(&heads, t, d)
+            .expect("loss")
+            .objectness
+            .to_scalar::<f32>()
+            .expect("s")
+    };
+    let exact = objectness(&det, &t);
+    assert!((objectness(&iou_obj, &t) - exact).abs() < 1e-5);
+    assert!(objectness(&iou_obj, &shifted(0.4)) > exact + 0.5);
+    assert!((objectness(&det, &shifted(0.4)) - exact).abs() < 1e-5);
+    // The spelling of recipes and flags.
+    assert_eq!(
+        "giou".parse::<byol_encoder::BoxLoss>().expect("parse"),
+        det.box_loss
+    );
+    let e = "iou".parse::<byol_encoder::BoxLoss>().expect_err("unknown");
+    assert!(e.to_string().contains("box_loss"), "{e}");
+}
+
+/// `match_iou` moves the IoU a detection needs to match a gate.
+#[test]
+fn match_iou_sets_the_matching_threshold() {
+    let a = gate(10.0, 10.0, 30.0, 30.0);
+    // A 20 × 16 box overlapping the 20 × 20 gate by 20 × 10: IoU 200 / 520.
+    let loose = byol_encoder::Detection {
+        score: 0.9,
+        bbox_px: [10.0, 20.0, 30.0, 36.0],
+        corners_px: [[0.0; 2]; 4],
+    };
+    let v = iou(&loose.bbox_px, &a.bbox_px);
+    assert!(v > 0.3 && v < 0.5, "IoU {v}");
+    let ap = |match_iou: f32| {
+        let mut acc = MetricsAccumulator::new(DetectionConfig {
+            match_iou,
+            ..Default::default()
+        });
+        acc.add(&[loose], &[a]);
+        acc.finish().ap50
+    };
+    assert_eq!(ap(0.5), 0.0);
+    assert!((ap(0.3) - 1.0).abs() < 1e-9);
+}

@@ -11,10 +11,15 @@ use byol_encoder::{
 use gate_render::ImageBatch;
 
 fn run(byol: f64, steps: usize) -> (Vec<f32>, Trainer) {
+    run_with(byol, steps, DetectionConfig::default())
+}
+
+fn run_with(byol: f64, steps: usize, detection: DetectionConfig) -> (Vec<f32>, Trainer) {
     let cfg = TrainConfig {
         batch: 16,
         byol_weight: byol,
         lr: 1e-2,
+        detection,
         ..Default::default()
     };
     let mut tr = Trainer::new(EncoderConfig::default(), cfg, steps, 5).expect("trainer");
@@ -51,6 +56,25 @@ fn detection_loss_falls_and_ap_rises() {
             untrained.ap50
         );
     }
+}
+
+/// The GIoU box loss with IoU-aware objectness learns too: the loss falls
+/// and the boxes it places match the synthetic gates at IoU 0.5.
+#[test]
+fn giou_with_iou_objectness_learns() {
+    let det = DetectionConfig {
+        box_loss: byol_encoder::BoxLoss::Giou,
+        iou_objectness: true,
+        ..Default::default()
+    };
+    let (x, t) = common::synthetic(64, 999);
+    let bytes: Vec<u8> = x.iter().map(|v| (v * 255.0).round() as u8).collect();
+    let (losses, tr) = run_with(0.0, 150, det);
+    let first = mean(&losses[..5]);
+    let last = mean(&losses[losses.len() - 5..]);
+    assert!(last < 0.5 * first, "loss {first} -> {last}");
+    let m = evaluate_detection(tr.encoder(), &bytes, &t, &det, 32).expect("eval");
+    assert!(m.ap50 > 0.15, "AP50 {} on held-out synthetic gates", m.ap50);
 }
 
 #[test]

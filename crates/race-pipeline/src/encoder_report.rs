@@ -14,7 +14,9 @@
 //! - detection AP50, precision and recall per condition (all tracks), and
 //!   AP50 by gate size as COCO reports it ([`SIZE_BANDS`]: a gate of
 //!   another size, and an unmatched detection of another size, is ignored),
-//!   so the many tiny far gates do not hide how the near ones are detected;
+//!   so the many tiny far gates do not hide how the near ones are detected,
+//!   and beside it the gates of 8 px and more matched at IoU 0.3
+//!   ([`LOOSE_IOU`]): a gate found but its box misplaced counts there;
 //! - embedding alignment along the lap: mean cosine similarity between the
 //!   clean frame's embedding and the disturbed one's, per disturbance;
 //!   beside it the similarity between embeddings of *different* poses
@@ -65,6 +67,20 @@ pub const SIZE_BANDS: [(&str, f32, f32); 4] = [
     ("large (≥ 24 px)", 24.0, f32::INFINITY),
     ("≥ 8 px", 8.0, f32::INFINITY),
 ];
+
+/// A looser match beside the AP50 by size: the gates of [`SIZE_BANDS`]'s
+/// last band (≥ 8 px) matched at this IoU instead of 0.5, which separates
+/// finding a gate from placing its box (reported as the band
+/// [`LOOSE_BAND`]).
+pub const LOOSE_IOU: f32 = 0.3;
+
+/// Name of the band of gates ≥ 8 px matched at [`LOOSE_IOU`].
+pub const LOOSE_BAND: &str = "≥ 8 px, IoU 0.3";
+
+/// The bands of the AP by size: [`SIZE_BANDS`], then [`LOOSE_BAND`].
+fn band_names() -> impl Iterator<Item = &'static str> {
+    SIZE_BANDS.iter().map(|b| b.0).chain([LOOSE_BAND])
+}
 
 const CONDITIONS: [Condition; 9] = [
     Condition {
@@ -148,7 +164,8 @@ struct EncoderResult {
     /// Detection metrics per track and condition.
     detection_per_track: BTreeMap<String, BTreeMap<String, DetectionMetrics>>,
     /// Detection metrics per condition and gate size ([`SIZE_BANDS`], all
-    /// tracks together), as COCO's AP by object size.
+    /// tracks together), as COCO's AP by object size, and the gates of
+    /// 8 px and more matched at [`LOOSE_IOU`] ([`LOOSE_BAND`]).
     detection_by_size: BTreeMap<String, BTreeMap<String, DetectionMetrics>>,
     /// Mean cos(clean, disturbed) along the lap, per disturbance (mean over tracks).
     alignment: BTreeMap<String, f64>,
@@ -400,9 +417,14 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
             CONDITIONS
                 .iter()
                 .map(|_| {
+                    let loose = DetectionConfig {
+                        match_iou: LOOSE_IOU,
+                        ..det
+                    };
                     SIZE_BANDS
                         .iter()
                         .map(|&(_, lo, hi)| MetricsAccumulator::for_sizes(det, lo, hi))
+                        .chain([MetricsAccumulator::for_sizes(loose, 8.0, f32::INFINITY)])
                         .collect()
                 })
                 .collect()
@@ -598,10 +620,9 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
             r.detection.insert(c.name.to_string(), acc[ei][ci].finish());
             r.detection_by_size.insert(
                 c.name.to_string(),
-                SIZE_BANDS
-                    .iter()
+                band_names()
                     .zip(&size_acc[ei][ci])
-                    .map(|((band, _, _), a)| (band.to_string(), a.finish()))
+                    .map(|(band, a)| (band.to_string(), a.finish()))
                     .collect(),
             );
         }
@@ -642,14 +663,13 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
         println!(
             "\n| {}: AP50 by gate size (gates) | {} |",
             e.0,
-            SIZE_BANDS.map(|b| b.0).join(" | ")
+            band_names().collect::<Vec<_>>().join(" | ")
         );
-        println!("|---|{}", "---|".repeat(SIZE_BANDS.len()));
+        println!("|---|{}", "---|".repeat(SIZE_BANDS.len() + 1));
         for c in &CONDITIONS {
-            let cells: Vec<String> = SIZE_BANDS
-                .iter()
-                .map(|(b, _, _)| {
-                    let m = &r.detection_by_size[c.name][*b];
+            let cells: Vec<String> = band_names()
+                .map(|b| {
+                    let m = &r.detection_by_size[c.name][b];
                     format!("{:.3} ({})", m.ap50, m.gates)
                 })
                 .collect();

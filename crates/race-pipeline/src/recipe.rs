@@ -469,6 +469,10 @@ recipe! {
         center_radius: f32,
         /// Probability that a training view gets rectangles of other views of the batch pasted in, labels moved with them (default: 0, as in the paper; `byol_encoder::AugmentConfig::paste_prob`).
         paste_prob: f32,
+        /// Loss of the box regression, `smooth-l1` or `giou` (default: smooth-l1; `byol_encoder::BoxLoss`).
+        box_loss: byol_encoder::BoxLoss,
+        /// Objectness target of a positive cell: the IoU of its predicted box instead of 1 (default: false; `byol_encoder::DetectionConfig::iou_objectness`).
+        iou_objectness: bool,
     }
 }
 

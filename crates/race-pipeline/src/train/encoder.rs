@@ -39,6 +39,12 @@ pub fn configs(recipe: &EncoderRecipe) -> (TrainConfig, EncoderConfig) {
     if let Some(p) = recipe.paste_prob {
         train.augment.paste_prob = p;
     }
+    if let Some(b) = recipe.box_loss {
+        train.detection.box_loss = b;
+    }
+    if let Some(b) = recipe.iou_objectness {
+        train.detection.iou_objectness = b;
+    }
     let mut enc = EncoderConfig::default();
     if let Some(w) = recipe.width {
         enc = enc.scaled(w);
@@ -244,11 +250,11 @@ mod tests {
     use crate::recipe::{EncoderOverrides, Recipe, load};
     use crate::registry::Registry;
 
-    /// `width` scales every backbone and neck channel count and
-    /// `center_radius` reaches the detection targets; without them the
-    /// defaults stand.
+    /// `width` scales every backbone and neck channel count, and
+    /// `center_radius`, `box_loss` and `iou_objectness` reach the detection
+    /// settings; without them the defaults stand.
     #[test]
-    fn width_and_centre_sampling_reach_the_configs() {
+    fn width_and_detection_settings_reach_the_configs() {
         let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/recipes/encoder.toml");
         let base: EncoderRecipe = load(&file, &EncoderOverrides::default()).unwrap();
         let (train, enc) = configs(&base);
@@ -267,6 +273,27 @@ mod tests {
             EncoderConfig::default().embedding_dim()
         );
         assert_eq!(train.detection.center_radius, 1.0);
+        // The GIoU recipe: the box loss reaches the detection config, the
+        // rest is the clean recipe's.
+        let giou_file = file.with_file_name("encoder-giou.toml");
+        let giou: EncoderRecipe = load(&giou_file, &EncoderOverrides::default()).unwrap();
+        let (train, enc) = configs(&giou);
+        assert_eq!(enc, EncoderConfig::default());
+        assert_eq!(train.detection.box_loss, byol_encoder::BoxLoss::Giou);
+        assert!(!train.detection.iou_objectness);
+        let over = EncoderOverrides {
+            iou_objectness: Some(true),
+            ..Default::default()
+        };
+        let (train, _) = configs(&load::<EncoderRecipe, _>(&giou_file, &over).unwrap());
+        assert!(train.detection.iou_objectness);
+        assert_eq!(
+            EncoderRecipe {
+                box_loss: None,
+                ..giou
+            },
+            base
+        );
         let bad = EncoderRecipe {
             width: Some(0.0),
             ..base
