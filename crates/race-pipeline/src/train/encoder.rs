@@ -273,23 +273,25 @@ mod tests {
             EncoderConfig::default().embedding_dim()
         );
         assert_eq!(train.detection.center_radius, 1.0);
-        // The GIoU recipe: the box loss reaches the detection config, the
-        // rest is the clean recipe's.
+        // The GIoU recipe: box loss, IoU-aware objectness and width reach
+        // the configs, the rest is the clean recipe's; a flag overrides.
         let giou_file = file.with_file_name("encoder-giou.toml");
         let giou: EncoderRecipe = load(&giou_file, &EncoderOverrides::default()).unwrap();
         let (train, enc) = configs(&giou);
-        assert_eq!(enc, EncoderConfig::default());
+        assert_eq!(enc, EncoderConfig::default().scaled(1.5));
         assert_eq!(train.detection.box_loss, byol_encoder::BoxLoss::Giou);
-        assert!(!train.detection.iou_objectness);
+        assert!(train.detection.iou_objectness);
         let over = EncoderOverrides {
-            iou_objectness: Some(true),
+            iou_objectness: Some(false),
             ..Default::default()
         };
         let (train, _) = configs(&load::<EncoderRecipe, _>(&giou_file, &over).unwrap());
-        assert!(train.detection.iou_objectness);
+        assert!(!train.detection.iou_objectness);
         assert_eq!(
             EncoderRecipe {
                 box_loss: None,
+                iou_objectness: None,
+                width: None,
                 ..giou
             },
             base
