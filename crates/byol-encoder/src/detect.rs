@@ -28,8 +28,9 @@
 //! or 1 − GIoU of the decoded box against the gate's
 //! ([`BoxLoss::Giou`], Rezatofighi et al. 2019, as YOLOv5's CIoU and
 //! YOLOv8's are IoU losses): the smooth-L1's gradient vanishes for small
-//! errors, while AP50 counts a box 20 % too wide on a small gate as a
-//! miss.
+//! errors, while on a 10 px gate a box 2 px off on both axes — 0.25 of the
+//! stride-8 cell, a smooth-L1 of 0.03 per offset — overlaps it at IoU
+//! 0.47, a miss at AP50.
 
 use candle_core::Tensor;
 use gate_render::GateTruth;
