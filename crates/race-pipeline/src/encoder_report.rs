@@ -665,7 +665,7 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
             e.0,
             band_names().collect::<Vec<_>>().join(" | ")
         );
-        println!("|---|{}", "---|".repeat(SIZE_BANDS.len() + 1));
+        println!("|---|{}", "---|".repeat(band_names().count()));
         for c in &CONDITIONS {
             let cells: Vec<String> = band_names()
                 .map(|b| {
