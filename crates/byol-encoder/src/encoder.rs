@@ -7,7 +7,8 @@
 //! head: one 1×1 convolution per scale → [N, h, w, 13]
 //!       (objectness logit, box dx dy ln w ln h, four corners' dx dy)
 //! embedding z: each head output (objectness as a probability) average-pooled to a grid
-//!       (2×2 at every scale by default), concatenated,
+//!       (2×2 at every scale by default; `pooling = gated`: box and corner
+//!       channels weighted by the cell's objectness first), concatenated,
 //!       l2-normalised: D = 13 · (4 + 4 + 4) = 156 by default
 //! ```
 //!
@@ -56,6 +57,9 @@ pub struct EncoderConfig {
     /// average-pooled to for the embedding; each must divide its scale's
     /// grid (`image_size / stride`) (default: 2, 2, 2).
     pub pool_grids: [usize; LEVELS],
+    /// How the head outputs are pooled into the embedding (default:
+    /// [`Pooling::Mean`], the shipped encoders' read-out).
+    pub pooling: Pooling,
 }
 
 impl Default for EncoderConfig {
@@ -65,6 +69,52 @@ impl Default for EncoderConfig {
             backbone_channels: [8, 16, 32, 64, 64],
             neck_channels: 32,
             pool_grids: [2, 2, 2],
+            pooling: Pooling::Mean,
+        }
+    }
+}
+
+/// How [`GateEncoder::embedding`] pools a scale's head outputs over the
+/// cells of each pooling-grid square.
+///
+/// The box and corner channels are trained only in the cells that hold a
+/// gate; elsewhere they are whatever the network outputs, and an image
+/// change far from any gate moves them. `Gated` weights them by the
+/// cell's objectness before pooling, so the embedding carries what the
+/// detector sees where it sees a gate and next to nothing from the
+/// empty cells.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pooling {
+    /// Every channel (objectness as a probability) averaged over the
+    /// cells.
+    #[default]
+    Mean,
+    /// Objectness averaged; every box and corner channel multiplied by
+    /// its cell's objectness probability, then averaged.
+    Gated,
+}
+
+impl std::fmt::Display for Pooling {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Pooling::Mean => "mean",
+            Pooling::Gated => "gated",
+        })
+    }
+}
+
+impl std::str::FromStr for Pooling {
+    type Err = EncoderError;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "mean" => Ok(Pooling::Mean),
+            "gated" => Ok(Pooling::Gated),
+            other => Err(EncoderError::Config {
+                field: "pooling",
+                reason: format!("expected `mean` or `gated`, got `{other}`"),
+            }),
         }
     }
 }
@@ -264,7 +314,8 @@ impl GateEncoder {
     }
 
     /// The embedding z of head outputs: each scale (objectness through the
-    /// sigmoid) average-pooled to its `pool_grids` grid, concatenated,
+    /// sigmoid; with [`Pooling::Gated`] the other channels multiplied by
+    /// it) average-pooled to its `pool_grids` grid, concatenated,
     /// l2-normalised,
     /// `[N, D]`.
     pub fn embedding(&self, heads: &HeadOutputs) -> Result<Tensor> {
@@ -275,7 +326,12 @@ impl GateEncoder {
             // the logits of the many empty cells sit near the prior's −4.6
             // and would otherwise dominate the direction of z.
             let obj = candle_nn::ops::sigmoid(&t.narrow(3, 0, 1)?)?;
-            let t = Tensor::cat(&[obj, t.narrow(3, 1, c - 1)?], 3)?;
+            let rest = t.narrow(3, 1, c - 1)?;
+            let rest = match self.cfg.pooling {
+                Pooling::Mean => rest,
+                Pooling::Gated => rest.broadcast_mul(&obj)?,
+            };
+            let t = Tensor::cat(&[obj, rest], 3)?;
             let pooled = t
                 .reshape((n, g, h / g, g, w / g, c))?
                 .mean(4)?
@@ -365,6 +421,19 @@ impl Encoder {
     /// The configuration.
     pub fn config(&self) -> &EncoderConfig {
         &self.net.cfg
+    }
+
+    /// The same weights read out with another [`Pooling`]: the detector
+    /// is unchanged, only the embedding (and so its consumers) differs.
+    ///
+    /// ```
+    /// use byol_encoder::{Encoder, EncoderConfig, Pooling};
+    /// let enc = Encoder::new(EncoderConfig::default(), 0).unwrap().with_pooling(Pooling::Gated);
+    /// assert_eq!(enc.config().pooling, Pooling::Gated);
+    /// ```
+    pub fn with_pooling(mut self, pooling: Pooling) -> Self {
+        self.net.cfg.pooling = pooling;
+        self
     }
 
     /// The weights (for optimisers and EMA updates).

@@ -21,7 +21,7 @@ pub use detect::{
     MetricsAccumulator, Targets, decode, detection_loss, gate_size_px, giou, iou,
 };
 pub use encoder::{
-    Encoder, EncoderConfig, GateEncoder, HEAD_CHANNELS, HeadOutputs, LEVELS, STRIDES,
+    Encoder, EncoderConfig, GateEncoder, HEAD_CHANNELS, HeadOutputs, LEVELS, Pooling, STRIDES,
     images_to_tensor,
 };
 pub use error::{EncoderError, Result};

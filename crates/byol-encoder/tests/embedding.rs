@@ -132,3 +132,75 @@ fn chunked_batches_embed_like_small_ones() {
         assert!((a - b).abs() < 1e-6, "{a} vs {b}");
     }
 }
+
+/// `Pooling::Gated` by hand: per pooling square, the mean objectness and
+/// the mean of each other channel times its cell's objectness, then the
+/// l2 norm over the concatenation.
+#[test]
+fn gated_pooling_weights_box_and_corner_channels_by_objectness() {
+    use byol_encoder::{HEAD_CHANNELS, Pooling, images_to_tensor};
+    let enc = Encoder::new(EncoderConfig::default(), 5)
+        .expect("encoder")
+        .with_pooling(Pooling::Gated);
+    let imgs = batch(2, 64);
+    let x = images_to_tensor(&imgs, enc.config(), enc.device()).expect("tensor");
+    let heads = enc.net().forward(&x).expect("forward");
+    let z = enc.net().embedding(&heads).expect("embedding");
+    let z = z.to_vec2::<f32>().expect("rows");
+    let c = HEAD_CHANNELS;
+    for (img, row) in z.iter().enumerate() {
+        let mut expect = Vec::new();
+        for (t, &g) in heads.levels.iter().zip(&enc.config().pool_grids) {
+            let (_, h, w, _) = t.dims4().expect("dims");
+            let v = t.get(img).expect("image").to_vec3::<f32>().expect("cells");
+            for gy in 0..g {
+                for gx in 0..g {
+                    let mut acc = vec![0f64; c];
+                    for y in gy * h / g..(gy + 1) * h / g {
+                        for x in gx * w / g..(gx + 1) * w / g {
+                            let p = 1.0 / (1.0 + (-v[y][x][0] as f64).exp());
+                            acc[0] += p;
+                            for k in 1..c {
+                                acc[k] += p * v[y][x][k] as f64;
+                            }
+                        }
+                    }
+                    let cells = (h / g * (w / g)) as f64;
+                    expect.extend(acc.iter().map(|a| a / cells));
+                }
+            }
+        }
+        let norm = expect.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert_eq!(row.len(), expect.len());
+        for (k, (&a, b)) in row.iter().zip(&expect).enumerate() {
+            assert!(
+                (a as f64 - b / norm).abs() < 1e-5,
+                "dim {k}: {a} vs {}",
+                b / norm
+            );
+        }
+    }
+    // The mean read-out of the same weights differs.
+    let mean = enc.with_pooling(Pooling::Mean);
+    assert_ne!(mean.embed_vec(&imgs).expect("mean"), z.concat());
+}
+
+/// A configuration written before `pooling` existed reads as `Mean`; the
+/// names parse and print back; a wrong name is a typed error naming it.
+#[test]
+fn pooling_parses_and_defaults_to_mean() {
+    use byol_encoder::Pooling;
+    let old = r#"{"image_size":64,"backbone_channels":[8,16,32,64,64],"neck_channels":32,"pool_grids":[2,2,2]}"#;
+    let cfg: EncoderConfig = serde_json::from_str(old).expect("old config");
+    assert_eq!(cfg.pooling, Pooling::Mean);
+    for p in [Pooling::Mean, Pooling::Gated] {
+        assert_eq!(p.to_string().parse::<Pooling>().expect("parse"), p);
+    }
+    match "max".parse::<Pooling>() {
+        Err(EncoderError::Config { field, reason }) => {
+            assert_eq!(field, "pooling");
+            assert!(reason.contains("max"), "{reason}");
+        }
+        other => panic!("`max` accepted: {other:?}"),
+    }
+}

@@ -103,6 +103,114 @@ pub struct DaggerConfig {
     pub state_noise_max: f32,
     /// Patch mixing of augmented episodes (default: off).
     pub patch_mix: PatchMix,
+    /// Embedding mixing of augmented episodes (default: off).
+    pub embedding_mix: EmbeddingMix,
+}
+
+/// Embedding mixing, mixup (Zhang et al. 2018) of the image embedding
+/// across the rollout batch: in an augmented episode drawn for it, in a
+/// share of its periods of [`DaggerConfig::cutout_period_steps`] steps
+/// (10 when that is 0), the student's embedding z is replaced by
+/// `normalise((1 − α)·z + α·z_j)`, with `z_j` the embedding of another
+/// env's frame of the same step and `α` uniform in `[0, max_weight]`,
+/// both drawn per period. The teacher's label is unchanged.
+///
+/// Nothing is rendered and no pixel changes: the student is shown an
+/// image signal that is partly wrong — detections of gates where the
+/// drone's own flight puts none — and is taught to fly its teacher's
+/// line anyway, leaning on its state and history where the embedding
+/// disagrees with them. Chosen with the distractors' failure in mind
+/// (blue boxes make the detector see gates that are not there), and
+/// labelled so in the model cards.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EmbeddingMix {
+    /// Probability that an augmented episode gets mixing (default: 0,
+    /// off).
+    pub prob: f64,
+    /// Share of such an episode's periods that are mixed (default: 0.5).
+    pub period_share: f64,
+    /// Largest weight α of the other env's embedding (default: 0.5).
+    pub max_weight: f64,
+}
+
+impl Default for EmbeddingMix {
+    fn default() -> Self {
+        Self {
+            prob: 0.0,
+            period_share: 0.5,
+            max_weight: 0.5,
+        }
+    }
+}
+
+impl EmbeddingMix {
+    /// Checks the ranges; the error names the field.
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [
+            ("prob", self.prob),
+            ("period_share", self.period_share),
+            ("max_weight", self.max_weight),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(PolicyError::Config(format!(
+                    "DaggerConfig: embedding_mix.{name} must be in [0, 1], got {v}"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether the augmented episode of seed `seed` gets mixing: a draw of
+    /// its own, so the trainer's random stream is the same with mixing on
+    /// or off.
+    fn applies(&self, seed: u64) -> bool {
+        self.prob > 0.0
+            && SmallRng::seed_from_u64(seed ^ 0x51e7_0c2b_88d4_a6f3).random::<f64>() < self.prob
+    }
+
+    /// Mixes the embeddings (the first `d` of each row's `c` floats) of a
+    /// step's features in place, per env's episode seed (`None`: clean
+    /// episode, untouched); `period_index` numbers the episode's period.
+    /// Donors are read from the unmixed rows.
+    fn mix(
+        &self,
+        feats: &mut [f32],
+        (d, c): (usize, usize),
+        aug: &[Option<u64>],
+        period_index: usize,
+    ) -> usize {
+        let n = aug.len();
+        if self.prob == 0.0 || n < 2 {
+            return 0;
+        }
+        let clean: Vec<f32> = feats.to_vec();
+        let mut mixed = 0;
+        for (i, seed) in aug.iter().enumerate() {
+            let Some(seed) = *seed else { continue };
+            if !self.applies(seed) {
+                continue;
+            }
+            let mut rng = SmallRng::seed_from_u64(
+                seed ^ 0x7f4a_7c15_9e37_79b9
+                    ^ (period_index as u64 + 1).wrapping_mul(0xC2B2_AE3D_27D4_EB4F),
+            );
+            if rng.random::<f64>() >= self.period_share {
+                continue;
+            }
+            let j = (i + 1 + rng.random_range(0..n - 1)) % n;
+            let a = (self.max_weight * rng.random::<f64>()) as f32;
+            let (zi, zj) = (&clean[i * c..i * c + d], &clean[j * c..j * c + d]);
+            let out = &mut feats[i * c..i * c + d];
+            for ((o, &x), &y) in out.iter_mut().zip(zi).zip(zj) {
+                *o = (1.0 - a) * x + a * y;
+            }
+            let norm = out.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
+            out.iter_mut().for_each(|v| *v /= norm);
+            mixed += 1;
+        }
+        mixed
+    }
 }
 
 /// Patch mixing, CutMix (Yun et al. 2019) across the rollout batch: in an
@@ -322,6 +430,7 @@ impl Default for DaggerConfig {
             state_noise_prob: 0.0,
             state_noise_max: 0.25,
             patch_mix: PatchMix::default(),
+            embedding_mix: EmbeddingMix::default(),
         }
     }
 }
@@ -365,6 +474,10 @@ pub struct RoundStats {
     /// ([`DaggerConfig::state_noise_prob`]).
     #[serde(default)]
     pub noisy_share: f64,
+    /// Share of the round's steps on which the student's embedding was
+    /// mixed ([`DaggerConfig::embedding_mix`]).
+    #[serde(default)]
+    pub mixed_share: f64,
 }
 
 /// The aggregated dataset.
@@ -463,6 +576,7 @@ impl DaggerConfig {
         }
         self.scene.validate()?;
         self.patch_mix.validate()?;
+        self.embedding_mix.validate()?;
         if !(0.0..=1.0).contains(&self.state_noise_prob) {
             return Err(PolicyError::Config(format!(
                 "DaggerConfig: state_noise_prob must be in [0, 1], got {}",
@@ -713,6 +827,7 @@ impl Dagger {
             teacher_steps,
             takeovers,
             noisy_steps,
+            mixed_steps,
             ..
         } = scratch;
         let rollout_sps = (n * self.cfg.steps_per_round) as f64 / t0.elapsed().as_secs_f64();
@@ -788,6 +903,7 @@ impl Dagger {
             takeover_share: takeovers as f64 / (n * self.cfg.steps_per_round) as f64,
             disturbed_share: disturbed_steps as f64 / (n * self.cfg.steps_per_round) as f64,
             noisy_share: noisy_steps as f64 / (n * self.cfg.steps_per_round) as f64,
+            mixed_share: mixed_steps as f64 / (n * self.cfg.steps_per_round) as f64,
         };
         self.round += 1;
         Ok(stats)
@@ -904,6 +1020,7 @@ struct Scratch {
     teacher_steps: usize,
     takeovers: usize,
     noisy_steps: usize,
+    mixed_steps: usize,
     /// The student's or teacher's own error, when a step failed on it.
     error: Option<PolicyError>,
 }
@@ -977,7 +1094,17 @@ impl RolloutPilot<'_> {
         if self.episode.aug.iter().any(Option::is_some) {
             augment_images(self.cfg, &mut sc.images, &self.episode.aug, self.step);
         }
-        let feats = self.student.step_features(&sc.images, &sc.state)?;
+        let mut feats = self.student.step_features(&sc.images, &sc.state)?;
+        let period = match self.cfg.cutout_period_steps {
+            0 => 10,
+            p => p,
+        };
+        sc.mixed_steps += self.cfg.embedding_mix.mix(
+            &mut feats,
+            (tc.embedding_dim, c),
+            &self.episode.aug,
+            self.step / period,
+        );
         self.student.push(&feats);
         sc.student_actions.resize(n * ACTION_DIM, 0.0);
         self.student.act_from_history(&mut sc.student_actions)?;
@@ -1152,6 +1279,86 @@ mod tests {
             };
             let e = c.validate().unwrap_err().to_string();
             assert!(e.contains("patch_mix"), "{e}");
+        }
+    }
+
+    /// Three envs, embedding size 2 and one state float per row: env k's
+    /// z is the unit vector of axis k % 2, its state 7 + k.
+    fn feats3() -> Vec<f32> {
+        vec![1.0, 0.0, 7.0, 0.0, 1.0, 8.0, 1.0, 0.0, 9.0]
+    }
+
+    #[test]
+    fn embedding_mix_blends_other_envs_embeddings_and_renormalises() {
+        let m = EmbeddingMix {
+            prob: 1.0,
+            period_share: 1.0,
+            max_weight: 1.0,
+        };
+        let aug = [Some(5u64), None, Some(6)];
+        let mut f = feats3();
+        assert_eq!(m.mix(&mut f, (2, 3), &aug, 0), 2);
+        for k in 0..3 {
+            let z = &f[k * 3..k * 3 + 2];
+            assert!((z[0].hypot(z[1]) - 1.0).abs() < 1e-5, "env {k}: {z:?}");
+            // The state is never touched.
+            assert_eq!(f[k * 3 + 2], 7.0 + k as f32);
+        }
+        // The clean episode keeps its embedding.
+        assert_eq!(&f[3..5], &[0.0, 1.0]);
+        // Reproducible within a period; other draws in another period.
+        let mut g = feats3();
+        m.mix(&mut g, (2, 3), &aug, 0);
+        assert_eq!(f, g);
+        let mixed_in_some_period = (1..20).any(|p| {
+            let mut h = feats3();
+            m.mix(&mut h, (2, 3), &aug, p);
+            h != f
+        });
+        assert!(mixed_in_some_period);
+        // Env 0 drew a donor among envs 1 and 2: with env 1 (axis 1) its
+        // z leaves axis 0 unless α drew 0; with env 2 (axis 0) it stays.
+        assert!(f[0] > 0.0 && f[1] >= 0.0);
+    }
+
+    #[test]
+    fn embedding_mix_off_or_unmixed_periods_leave_features_alone() {
+        let aug = [Some(5u64), Some(6), Some(7)];
+        let off = EmbeddingMix::default();
+        let mut f = feats3();
+        assert_eq!(off.mix(&mut f, (2, 3), &aug, 0), 0);
+        assert_eq!(f, feats3());
+        let never = EmbeddingMix {
+            prob: 1.0,
+            period_share: 0.0,
+            ..Default::default()
+        };
+        assert_eq!(never.mix(&mut f, (2, 3), &aug, 3), 0);
+        assert_eq!(f, feats3());
+    }
+
+    #[test]
+    fn embedding_mix_rejects_bad_ranges() {
+        for bad in [
+            EmbeddingMix {
+                prob: -0.1,
+                ..Default::default()
+            },
+            EmbeddingMix {
+                period_share: 2.0,
+                ..Default::default()
+            },
+            EmbeddingMix {
+                max_weight: f64::NAN,
+                ..Default::default()
+            },
+        ] {
+            let c = DaggerConfig {
+                embedding_mix: bad,
+                ..Default::default()
+            };
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("embedding_mix"), "{e}");
         }
     }
 }

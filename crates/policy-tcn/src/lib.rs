@@ -8,7 +8,7 @@ pub mod normalizer;
 pub mod student;
 pub mod tcn;
 
-pub use dagger::{Dagger, DaggerConfig, PatchMix, RoundStats, SceneRandomization};
+pub use dagger::{Dagger, DaggerConfig, EmbeddingMix, PatchMix, RoundStats, SceneRandomization};
 pub use error::{PolicyError, Result};
 pub use mlp::{Activation, ActorCriticOutput, MlpActorCritic, MlpConfig};
 pub use normalizer::RunningNorm;

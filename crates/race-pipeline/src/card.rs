@@ -523,10 +523,23 @@ impl ModelCard {
                 "visual disturbances seen in training (scene randomisation p = {})",
                 s.dagger.scene.prob
             )
-        } else if s.dagger.patch_mix.prob > 0.0 {
+        } else if s.dagger.patch_mix.prob > 0.0 || s.dagger.embedding_mix.prob > 0.0 {
+            let mut parts = Vec::new();
+            if s.dagger.patch_mix.prob > 0.0 {
+                parts.push(format!(
+                    "patches of other rollout frames pasted in (p = {})",
+                    s.dagger.patch_mix.prob
+                ));
+            }
+            if s.dagger.embedding_mix.prob > 0.0 {
+                parts.push(format!(
+                    "their image embedding mixed with other rollout frames' (p = {}, weight ≤ {})",
+                    s.dagger.embedding_mix.prob, s.dagger.embedding_mix.max_weight
+                ));
+            }
             format!(
-                "visual disturbances unseen in training; augmented episodes had patches of other rollout frames pasted in (p = {})",
-                s.dagger.patch_mix.prob
+                "visual disturbances unseen in training; augmented episodes had {}",
+                parts.join(" and ")
             )
         } else {
             "visual disturbances unseen in training, as in the paper".to_string()

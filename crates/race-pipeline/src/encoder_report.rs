@@ -362,6 +362,11 @@ pub struct ReportArgs {
         default_value = "circle=teacher-circle,figure8=teacher-figure8,splits=teacher-splits"
     )]
     pub flight_teachers: Vec<String>,
+    /// Read both encoders' embeddings out with this pooling (`mean` or
+    /// `gated`) instead of the one their checkpoints record; detection is
+    /// unchanged.
+    #[arg(long)]
+    pub pooling: Option<byol_encoder::Pooling>,
 }
 
 /// Renders the viewpoints, evaluates both encoders and writes the report.
@@ -396,6 +401,12 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
     match Encoder::load(&abl_path) {
         Ok(e) => encoders.push((names[1].clone(), abl_path.clone(), e)),
         Err(e) => println!("no ablation encoder ({e}); reporting the BYOL encoder only"),
+    }
+    if let Some(p) = args.pooling {
+        encoders = encoders
+            .into_iter()
+            .map(|(n, path, e)| (n, path, e.with_pooling(p)))
+            .collect();
     }
     let det = DetectionConfig::default();
     let d = encoders[0].2.config().embedding_dim();

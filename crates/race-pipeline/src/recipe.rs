@@ -374,6 +374,10 @@ recipe! {
         max_patches: usize,
         /// Largest pasted patch side in px (default 24).
         max_patch_px: usize,
+        /// Share of augmented episodes whose image embedding is mixed with other envs' (`policy_tcn::EmbeddingMix`; default 0).
+        embedding_mix: f64,
+        /// Largest weight of the other env's embedding in a mixed period (default 0.5).
+        embedding_mix_weight: f64,
     }
 }
 
@@ -408,6 +412,12 @@ impl Recipe for StudentRecipe {
         non_negative("state_noise", self.state_noise.into())?;
         if let Some(p) = self.patch_mix {
             probability("patch_mix", p)?;
+        }
+        if let Some(p) = self.embedding_mix {
+            probability("embedding_mix", p)?;
+        }
+        if let Some(w) = self.embedding_mix_weight {
+            probability("embedding_mix_weight", w)?;
         }
         check(self.max_patches != Some(0), "max_patches", || {
             "must be at least 1".into()

@@ -31,8 +31,8 @@ use byol_encoder::Encoder;
 use gate_render::{Renderer, RendererConfig};
 use indicatif::ProgressBar;
 use policy_tcn::{
-    AugmentedViews, Dagger, DaggerConfig, MlpActorCritic, PatchMix, SceneRandomization, TcnConfig,
-    TcnStudent, VisionStudent,
+    AugmentedViews, Dagger, DaggerConfig, EmbeddingMix, MlpActorCritic, PatchMix,
+    SceneRandomization, TcnConfig, TcnStudent, VisionStudent,
 };
 use race_env::{EnvConfig, EvalConfig, EvalReport, Track, evaluate_with_renderer};
 
@@ -169,6 +169,13 @@ pub fn setup(recipe: &StudentRecipe, registry: &Registry) -> Result<StudentSetup
                 .max_patches
                 .unwrap_or(PatchMix::default().max_patches),
             max_px: recipe.max_patch_px.unwrap_or(PatchMix::default().max_px),
+            ..Default::default()
+        },
+        embedding_mix: EmbeddingMix {
+            prob: recipe.embedding_mix.unwrap_or(0.0),
+            max_weight: recipe
+                .embedding_mix_weight
+                .unwrap_or(EmbeddingMix::default().max_weight),
             ..Default::default()
         },
         ..Default::default()
@@ -665,5 +672,36 @@ mod tests {
         )
         .unwrap();
         assert!(!clean.augmented_probes && clean.probes.is_empty());
+    }
+
+    #[test]
+    fn embedding_mix_flags_reach_the_dagger_config() {
+        let r = Registry::shipped().unwrap();
+        let file = Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../configs/recipes/student-figure8-unseen.toml"
+        ));
+        let off = setup(&load(file, &StudentOverrides::default()).unwrap(), &r).unwrap();
+        assert_eq!(off.dagger.embedding_mix, EmbeddingMix::default());
+        let over = StudentOverrides {
+            embedding_mix: Some(1.0),
+            embedding_mix_weight: Some(0.3),
+            ..Default::default()
+        };
+        let on = setup(&load(file, &over).unwrap(), &r).unwrap();
+        assert_eq!(on.dagger.embedding_mix.prob, 1.0);
+        assert_eq!(on.dagger.embedding_mix.max_weight, 0.3);
+        assert_eq!(
+            on.dagger.embedding_mix.period_share,
+            EmbeddingMix::default().period_share
+        );
+        let bad = StudentOverrides {
+            embedding_mix: Some(1.5),
+            ..Default::default()
+        };
+        let e = load::<StudentRecipe, _>(file, &bad)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("embedding_mix"), "{e}");
     }
 }
