@@ -82,7 +82,10 @@ impl Default for EncoderConfig {
 /// change far from any gate moves them. `Gated` weights them by the
 /// cell's objectness before pooling, so the embedding carries what the
 /// detector sees where it sees a gate and next to nothing from the
-/// empty cells.
+/// empty cells. Measured on the shipped encoders, it does not keep
+/// distractors out of z: blue boxes shift the gated embedding as far as
+/// the mean one (`encoder_report --pooling gated`; the project's
+/// `docs/results.md`, "Objectness-gated pooling").
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Pooling {
