@@ -41,7 +41,8 @@ struct Cli {
     /// Which policy flies.
     #[arg(long, value_enum, default_value_t = PolicyChoice::Student)]
     policy: PolicyChoice,
-    /// A student or teacher checkpoint instead of the shipped one.
+    /// A student or teacher checkpoint instead of the shipped one (for the
+    /// student also an ensemble `.toml` of checkpoints, mean action).
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Episodes.

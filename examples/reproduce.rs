@@ -10,7 +10,9 @@
 //! `results/drift.png`. The shipped students are the paper's protocol (no
 //! tested disturbance seen in training); `--seen` tables the
 //! domain-randomised ones into `results/tables-seen.*`. `--student PATH`
-//! (one track) evaluates that checkpoint instead and writes
+//! (one track) evaluates that checkpoint instead — or an ensemble file
+//! (`.toml` listing student checkpoints, flown with their mean action,
+//! `race_pipeline::models::EnsembleFile`) — and writes
 //! `results/tables-<name>.*`.
 
 #[global_allocator]
@@ -41,7 +43,8 @@ struct Cli {
     /// Start-jitter seeds pooled per Table I cell.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
     table1_seeds: u64,
-    /// A student checkpoint to evaluate instead of the shipped one (one track).
+    /// A student checkpoint (or an ensemble `.toml` of them) to evaluate
+    /// instead of the shipped one (one track).
     #[arg(long, conflicts_with = "seen")]
     student: Option<PathBuf>,
     /// Table the domain-randomised students ("disturbances seen") into

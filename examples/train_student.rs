@@ -13,6 +13,13 @@
 //! disturbance out of training and model selection, as in the paper; the
 //! recipes `student-<track>` show the student the test disturbances' kinds
 //! at other placements ("disturbances seen"). A round takes 2–4 min here.
+//!
+//! An ensemble recipe (`member_recipe` and `seeds`,
+//! `race_pipeline::recipe::EnsembleRecipe`, e.g.
+//! `student-splits-unseen-ensemble`) trains one member per seed beside
+//! `--out` (default `runs/<recipe>.toml`), keeps members already trained
+//! with that card, and writes the ensemble file `--out` that `race` and
+//! `reproduce` fly with the members' mean action.
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
@@ -22,7 +29,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Parser;
 use race_env::EvalReport;
-use race_pipeline::recipe::{StudentOverrides, StudentRecipe, load, recipe_path};
+use race_pipeline::recipe::{EnsembleRecipe, StudentOverrides, StudentRecipe, load, recipe_path};
 use race_pipeline::registry::Registry;
 use race_pipeline::train::{default_out, log_path, student};
 
@@ -32,10 +39,12 @@ struct Cli {
     /// Recipe file, or the name of a registered model (its recipe).
     #[arg(long, default_value = "student-circle-unseen")]
     recipe: String,
-    /// Checkpoint to write (default `runs/<recipe>[-<track>].safetensors`).
+    /// Checkpoint to write (default `runs/<recipe>[-<track>].safetensors`;
+    /// for an ensemble recipe the ensemble file, `runs/<recipe>.toml`).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Overwrite an existing checkpoint.
+    /// Overwrite an existing checkpoint (an ensemble: retrain members
+    /// whose card is not the recipe's).
     #[arg(long)]
     force: bool,
     /// Also write every round's weights and card to this directory
@@ -51,6 +60,22 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     let registry = Registry::shipped()?;
     let file = recipe_path(&cli.recipe, &registry)?;
+    if EnsembleRecipe::is_ensemble_file(&file) {
+        let out = cli.out.unwrap_or_else(|| {
+            default_out(&file, cli.overrides.track.as_deref()).with_extension("toml")
+        });
+        println!("ensemble recipe {} -> {}", file.display(), out.display());
+        let members = student::train_ensemble(
+            &file,
+            &cli.overrides,
+            &registry,
+            &out,
+            cli.save_rounds.as_deref(),
+            cli.force,
+        )?;
+        println!("{} members -> {}", members.len(), out.display());
+        return Ok(());
+    }
     let recipe: StudentRecipe = load(&file, &cli.overrides)?;
     let out = cli
         .out

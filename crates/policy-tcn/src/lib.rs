@@ -2,6 +2,7 @@
 
 mod checkpoint;
 pub mod dagger;
+pub mod ensemble;
 pub mod error;
 pub mod mlp;
 pub mod normalizer;
@@ -9,6 +10,7 @@ pub mod student;
 pub mod tcn;
 
 pub use dagger::{Dagger, DaggerConfig, EmbeddingMix, PatchMix, RoundStats, SceneRandomization};
+pub use ensemble::StudentEnsemble;
 pub use error::{PolicyError, Result};
 pub use mlp::{Activation, ActorCriticOutput, MlpActorCritic, MlpConfig};
 pub use normalizer::RunningNorm;

@@ -33,26 +33,8 @@ impl VisionStudent {
     /// encoder's embedding size and the env's student-state layout; a
     /// mismatch is [`PolicyError::Incompatible`] naming both sides.
     pub fn new(tcn: TcnStudent, encoder: Encoder) -> Result<Self> {
+        check_pair(&tcn, &encoder)?;
         let cfg = tcn.config();
-        let d = encoder.config().embedding_dim();
-        if cfg.embedding_dim != d {
-            return Err(PolicyError::Incompatible {
-                what: "embedding size".into(),
-                student: format!("{} (student checkpoint)", cfg.embedding_dim),
-                other: format!(
-                    "{d} (encoder, image_size {}, pool_grids {:?})",
-                    encoder.config().image_size,
-                    encoder.config().pool_grids
-                ),
-            });
-        }
-        if cfg.state_dim != STUDENT_STATE_DIM {
-            return Err(PolicyError::Incompatible {
-                what: "student state size".into(),
-                student: format!("{} (student checkpoint)", cfg.state_dim),
-                other: format!("{STUDENT_STATE_DIM} (race_env::STUDENT_LAYOUT)"),
-            });
-        }
         let history = StepHistory::new(0, cfg.history, cfg.input_dim());
         Ok(Self {
             tcn,
@@ -78,30 +60,7 @@ impl VisionStudent {
     /// The per-step inputs `[z_t, s̄_t]` of a batch (`n × input_dim`): the
     /// frozen encoder's embedding of each image beside its student state.
     pub fn step_features(&self, images: &ImageBatch, student_state: &[f32]) -> Result<Vec<f32>> {
-        let n = images.n;
-        if student_state.len() != n * STUDENT_STATE_DIM {
-            return Err(PolicyError::Shape {
-                what: "student states".into(),
-                expected: format!(
-                    "{} floats ({n} envs × {STUDENT_STATE_DIM})",
-                    n * STUDENT_STATE_DIM
-                ),
-                got: format!("{}", student_state.len()),
-            });
-        }
-        let z = self
-            .encoder
-            .embed_vec(images)
-            .map_err(|e| PolicyError::Config(format!("encoder: {e}")))?;
-        let d = self.tcn.config().embedding_dim;
-        let mut out = Vec::with_capacity(n * (d + STUDENT_STATE_DIM));
-        for i in 0..n {
-            out.extend_from_slice(&z[i * d..(i + 1) * d]);
-            out.extend_from_slice(
-                &student_state[i * STUDENT_STATE_DIM..(i + 1) * STUDENT_STATE_DIM],
-            );
-        }
-        Ok(out)
+        step_features(&self.encoder, images, student_state)
     }
 
     /// Appends one step of features (`n × input_dim`) to the histories.
@@ -140,6 +99,63 @@ impl VisionStudent {
             self.history.reset(i);
         }
     }
+}
+
+/// Checks that `tcn` reads `encoder`'s embedding size and the env's
+/// student-state layout; a mismatch is [`PolicyError::Incompatible`]
+/// naming both sides.
+pub(crate) fn check_pair(tcn: &TcnStudent, encoder: &Encoder) -> Result<()> {
+    let cfg = tcn.config();
+    let d = encoder.config().embedding_dim();
+    if cfg.embedding_dim != d {
+        return Err(PolicyError::Incompatible {
+            what: "embedding size".into(),
+            student: format!("{} (student checkpoint)", cfg.embedding_dim),
+            other: format!(
+                "{d} (encoder, image_size {}, pool_grids {:?})",
+                encoder.config().image_size,
+                encoder.config().pool_grids
+            ),
+        });
+    }
+    if cfg.state_dim != STUDENT_STATE_DIM {
+        return Err(PolicyError::Incompatible {
+            what: "student state size".into(),
+            student: format!("{} (student checkpoint)", cfg.state_dim),
+            other: format!("{STUDENT_STATE_DIM} (race_env::STUDENT_LAYOUT)"),
+        });
+    }
+    Ok(())
+}
+
+/// The per-step inputs `[z_t, s̄_t]` of a batch (`n × (d + state)`):
+/// `encoder`'s embedding of each image beside its student state.
+pub(crate) fn step_features(
+    encoder: &Encoder,
+    images: &ImageBatch,
+    student_state: &[f32],
+) -> Result<Vec<f32>> {
+    let n = images.n;
+    if student_state.len() != n * STUDENT_STATE_DIM {
+        return Err(PolicyError::Shape {
+            what: "student states".into(),
+            expected: format!(
+                "{} floats ({n} envs × {STUDENT_STATE_DIM})",
+                n * STUDENT_STATE_DIM
+            ),
+            got: format!("{}", student_state.len()),
+        });
+    }
+    let z = encoder
+        .embed_vec(images)
+        .map_err(|e| PolicyError::Config(format!("encoder: {e}")))?;
+    let d = encoder.config().embedding_dim();
+    let mut out = Vec::with_capacity(n * (d + STUDENT_STATE_DIM));
+    for i in 0..n {
+        out.extend_from_slice(&z[i * d..(i + 1) * d]);
+        out.extend_from_slice(&student_state[i * STUDENT_STATE_DIM..(i + 1) * STUDENT_STATE_DIM]);
+    }
+    Ok(out)
 }
 
 impl Policy for VisionStudent {

@@ -1,36 +1,143 @@
 //! Loading models: the shipped ones through the registry
 //! ([`crate::registry`]), others from a checkpoint path, with the parents
 //! their model cards ([`crate::card`]) name.
+//!
+//! A student path is a checkpoint (`.safetensors`) or an ensemble file
+//! (`.toml`, [`EnsembleFile`]): students that share one encoder and
+//! teacher, flown as one policy with their mean action
+//! ([`policy_tcn::StudentEnsemble`]).
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use byol_encoder::Encoder;
-use policy_tcn::{MlpActorCritic, TcnStudent, VisionStudent};
+use policy_tcn::{MlpActorCritic, StudentEnsemble, TcnStudent, VisionStudent};
+use race_env::{Policy, PolicyInput};
+use serde::Deserialize;
 
 use crate::card::ModelCard;
 use crate::registry::{Registry, StudentSet};
 
+/// An ensemble file: vision students flown together with their mean
+/// action. TOML, member paths relative to the file:
+///
+/// ```toml
+/// members = ["student-s0.safetensors", "student-s1.safetensors", "student-s2.safetensors"]
+/// ```
+///
+/// Every member's card must name the same encoder and the same teacher.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnsembleFile {
+    /// The member checkpoints.
+    pub members: Vec<PathBuf>,
+}
+
+/// Whether `path` names an ensemble file (extension `toml`) rather than
+/// a checkpoint.
+pub fn is_ensemble(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e == "toml")
+}
+
+/// The student checkpoints behind a student path: the path itself for a
+/// checkpoint, the members (resolved against the file's directory) for an
+/// ensemble file. An unreadable or empty ensemble, or one whose member is
+/// itself an ensemble file, is an error naming the file.
+pub fn student_members(path: &Path) -> Result<Vec<PathBuf>> {
+    if !is_ensemble(path) {
+        return Ok(vec![path.to_path_buf()]);
+    }
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading the ensemble file {}", path.display()))?;
+    let file: EnsembleFile = toml::from_str(&text)
+        .with_context(|| format!("parsing the ensemble file {}", path.display()))?;
+    if file.members.is_empty() {
+        bail!("ensemble file {}: `members` is empty", path.display());
+    }
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut out = Vec::with_capacity(file.members.len());
+    for m in file.members {
+        if is_ensemble(&m) {
+            bail!(
+                "ensemble file {}: member {} is itself an ensemble file",
+                path.display(),
+                m.display()
+            );
+        }
+        out.push(if m.is_absolute() { m } else { dir.join(m) });
+    }
+    Ok(out)
+}
+
+/// A vision student as loaded: one network, or an ensemble of them.
+pub enum StudentPolicy {
+    /// One student checkpoint.
+    Single(Box<VisionStudent>),
+    /// An ensemble file's members on their shared encoder.
+    Ensemble(Box<StudentEnsemble>),
+}
+
+impl StudentPolicy {
+    fn inner(&mut self) -> &mut dyn Policy {
+        match self {
+            Self::Single(s) => s.as_mut(),
+            Self::Ensemble(e) => e.as_mut(),
+        }
+    }
+}
+
+impl Policy for StudentPolicy {
+    fn name(&self) -> String {
+        match self {
+            Self::Single(s) => s.name(),
+            Self::Ensemble(e) => e.name(),
+        }
+    }
+
+    fn needs_images(&self) -> bool {
+        true
+    }
+
+    fn act(&mut self, input: &PolicyInput<'_>, actions: &mut [f32]) -> race_env::Result<()> {
+        self.inner().act(input, actions)
+    }
+
+    fn reset(&mut self, env: usize) {
+        self.inner().reset(env)
+    }
+}
+
 /// A loaded vision student and where it came from.
 pub struct LoadedStudent {
-    /// The student, with its encoder.
-    pub student: VisionStudent,
-    /// The student checkpoint.
+    /// The student (or ensemble), with its encoder.
+    pub student: StudentPolicy,
+    /// The student checkpoint or ensemble file.
     pub path: PathBuf,
     /// The encoder checkpoint its card names.
     pub encoder_path: PathBuf,
-    /// Its card.
+    /// Its card (an ensemble's first member's).
     pub card: ModelCard,
+    /// The member checkpoints of an ensemble (empty for one checkpoint).
+    pub members: Vec<PathBuf>,
 }
 
 impl LoadedStudent {
     /// One line saying what was loaded.
     pub fn describe(&self) -> String {
-        format!(
-            "vision student from {} (encoder {})",
-            self.path.display(),
-            self.encoder_path.display()
-        )
+        if self.members.is_empty() {
+            format!(
+                "vision student from {} (encoder {})",
+                self.path.display(),
+                self.encoder_path.display()
+            )
+        } else {
+            format!(
+                "ensemble of {} vision students from {} (mean action; encoder {})",
+                self.members.len(),
+                self.path.display(),
+                self.encoder_path.display()
+            )
+        }
     }
 
     /// What the student saw in training ([`ModelCard::training_exposure`]),
@@ -38,7 +145,11 @@ impl LoadedStudent {
     /// when its card says so (rectangles of other views pasted in,
     /// `byol_encoder::AugmentConfig::paste_prob`).
     pub fn exposure(&self) -> String {
-        let own = self.card.training_exposure();
+        let own = if self.members.is_empty() {
+            self.card.training_exposure()
+        } else {
+            ensemble_exposure(&self.members)
+        };
         match encoder_paste_prob(&self.encoder_path) {
             Some(p) => format!(
                 "{own}; its encoder trained with rectangles of other views pasted in (p = {p})"
@@ -75,30 +186,92 @@ pub fn shipped_teacher_path(registry: &Registry, track: &str) -> Option<PathBuf>
 /// path recorded before the registry). A missing or unreadable card, or
 /// one without that parent, is an error naming the checkpoint: a student
 /// is never paired with a guessed parent.
+///
+/// For an ensemble file every member's card must name the same parent
+/// (after resolution); members that disagree are an error naming two.
 pub fn parent_of(registry: &Registry, path: &Path, field: &str) -> Result<PathBuf> {
-    let card = ModelCard::read(path)?;
-    let parent = card.parent(field, path)?;
-    Ok(registry.resolve(parent))
+    let mut found: Option<(PathBuf, PathBuf)> = None;
+    for m in student_members(path)? {
+        let card = ModelCard::read(&m)?;
+        let parent = registry.resolve(card.parent(field, &m)?);
+        match &found {
+            None => found = Some((parent, m)),
+            Some((p, first)) if *p != parent => bail!(
+                "ensemble file {}: its members name different {field}s: {} names {}, {} names {}",
+                path.display(),
+                first.display(),
+                p.display(),
+                m.display(),
+                parent.display()
+            ),
+            Some(_) => {}
+        }
+    }
+    Ok(found.expect("student_members is never empty").0)
 }
 
-/// The vision student at `path` with the encoder its card names.
+/// The vision student at `path` with the encoder its card names; for an
+/// ensemble file ([`EnsembleFile`]), its members on the one encoder they
+/// all name, with their teacher checked to agree too.
 pub fn student_from(registry: &Registry, path: &Path) -> Result<LoadedStudent> {
-    let card = ModelCard::read(path)?;
-    let encoder_path = registry.resolve(card.parent("encoder", path)?);
-    let tcn = TcnStudent::load(path).with_context(|| format!("loading {}", path.display()))?;
-    let encoder = Encoder::load(&encoder_path).with_context(|| {
-        format!(
-            "loading {}, the encoder of {}",
-            encoder_path.display(),
-            path.display()
-        )
-    })?;
+    let members = student_members(path)?;
+    let card = ModelCard::read(&members[0])?;
+    let encoder_path = parent_of(registry, path, "encoder")?;
+    let load_encoder = || {
+        Encoder::load(&encoder_path).with_context(|| {
+            format!(
+                "loading {}, the encoder of {}",
+                encoder_path.display(),
+                path.display()
+            )
+        })
+    };
+    let load_tcn =
+        |m: &Path| TcnStudent::load(m).with_context(|| format!("loading {}", m.display()));
+    if !is_ensemble(path) {
+        return Ok(LoadedStudent {
+            student: StudentPolicy::Single(Box::new(VisionStudent::new(
+                load_tcn(path)?,
+                load_encoder()?,
+            )?)),
+            path: path.to_path_buf(),
+            encoder_path,
+            card,
+            members: Vec::new(),
+        });
+    }
+    // Distilled from one teacher, or Table I's comparison means nothing.
+    parent_of(registry, path, "teacher")?;
+    let tcns = members
+        .iter()
+        .map(|m| load_tcn(m))
+        .collect::<Result<Vec<_>>>()?;
+    let ensemble = StudentEnsemble::new(tcns, load_encoder()?)
+        .with_context(|| format!("ensemble file {}", path.display()))?;
     Ok(LoadedStudent {
-        student: VisionStudent::new(tcn, encoder)?,
+        student: StudentPolicy::Ensemble(Box::new(ensemble)),
         path: path.to_path_buf(),
         encoder_path,
         card,
+        members,
     })
+}
+
+/// What an ensemble's members saw in training: one line when they all
+/// say the same, else each member's.
+fn ensemble_exposure(members: &[PathBuf]) -> String {
+    let each: Vec<String> = members.iter().map(|m| training_exposure(m)).collect();
+    let k = members.len();
+    if each.iter().all(|e| *e == each[0]) {
+        format!("mean action of {k} students, each: {}", each[0])
+    } else {
+        let list: Vec<String> = members
+            .iter()
+            .zip(&each)
+            .map(|(m, e)| format!("{}: {e}", m.display()))
+            .collect();
+        format!("mean action of {k} students: {}", list.join("; "))
+    }
 }
 
 /// The shipped default student of `track` (the paper's protocol,
@@ -143,6 +316,12 @@ pub fn load_teacher(path: &Path) -> Result<MlpActorCritic> {
 /// tables test ([`ModelCard::training_exposure`]); a checkpoint without a
 /// readable card is described as such.
 pub fn training_exposure(path: &Path) -> String {
+    if is_ensemble(path) {
+        return match student_members(path) {
+            Ok(m) => ensemble_exposure(&m),
+            Err(e) => format!("unknown ({e:#})"),
+        };
+    }
     match ModelCard::read(path) {
         Ok(card) => card.training_exposure(),
         Err(e) => format!("unknown ({e})"),
@@ -223,5 +402,71 @@ mod tests {
             encoder_paste_prob(Path::new("/nonexistent/e.safetensors")),
             None
         );
+    }
+
+    fn ensemble_file(name: &str, members: &[&Path]) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("vr-models-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let list: Vec<String> = members
+            .iter()
+            .map(|m| format!("{:?}", m.display().to_string()))
+            .collect();
+        let p = dir.join(format!("{name}.toml"));
+        std::fs::write(&p, format!("members = [{}]\n", list.join(", "))).expect("ensemble file");
+        p
+    }
+
+    #[test]
+    fn an_ensemble_file_loads_its_members_on_their_one_encoder() {
+        let r = Registry::shipped().unwrap();
+        let circle = shipped_student_path(&r, "circle").unwrap();
+        let p = ensemble_file("pair", &[&circle, &circle]);
+        assert_eq!(
+            student_members(&p).unwrap(),
+            vec![circle.clone(), circle.clone()]
+        );
+        let s = student_from(&r, &p).unwrap();
+        assert_eq!(s.members.len(), 2);
+        assert!(matches!(&s.student, StudentPolicy::Ensemble(e) if e.len() == 2));
+        assert_eq!(s.encoder_path, r.resolve("encoder"));
+        assert!(s.describe().contains("ensemble of 2"), "{}", s.describe());
+        let one = shipped_student(&r, "circle").unwrap().unwrap().exposure();
+        assert_eq!(
+            s.exposure(),
+            format!("mean action of 2 students, each: {one}")
+        );
+        assert_eq!(training_exposure(&p), s.exposure());
+        let (t, _) = teacher_model_of(&r, &p).unwrap();
+        assert_eq!(t, shipped_teacher_path(&r, "circle").unwrap());
+        // A checkpoint path is its own one member.
+        assert_eq!(student_members(&circle).unwrap(), vec![circle]);
+    }
+
+    #[test]
+    fn a_bad_ensemble_file_is_an_error_naming_it() {
+        let r = Registry::shipped().unwrap();
+        let unseen = shipped_student_path(&r, "circle").unwrap();
+        let seen = registry_seen(&r);
+        // Members on different encoders cannot share one.
+        let p = ensemble_file("mixed", &[&unseen, &seen]);
+        let e = format!("{:#}", student_from(&r, &p).err().unwrap());
+        assert!(
+            e.contains("mixed.toml") && e.contains("different encoders"),
+            "{e}"
+        );
+        let p = ensemble_file("empty", &[]);
+        let e = format!("{:#}", student_from(&r, &p).err().unwrap());
+        assert!(e.contains("empty.toml") && e.contains("empty"), "{e}");
+        let nested = ensemble_file("nested", &[&p]);
+        let e = format!("{:#}", student_members(&nested).unwrap_err());
+        assert!(e.contains("itself an ensemble"), "{e}");
+        let missing = Path::new("/nonexistent/ens.toml");
+        let e = format!("{:#}", student_from(&r, missing).err().unwrap());
+        assert!(e.contains("ens.toml"), "{e}");
+        assert!(training_exposure(missing).starts_with("unknown"));
+    }
+
+    fn registry_seen(r: &Registry) -> PathBuf {
+        r.weights(r.student_of("circle", StudentSet::Seen).unwrap())
     }
 }

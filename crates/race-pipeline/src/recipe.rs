@@ -526,6 +526,70 @@ impl EncoderRecipe {
     }
 }
 
+/// A student ensemble (`train_student` with this recipe): the member
+/// recipe distilled once per DAgger seed, the members flown together with
+/// their mean action ([`crate::models::EnsembleFile`]).
+///
+/// ```toml
+/// member_recipe = "student-splits-unseen.toml"   # relative to this file
+/// seeds = [0, 1, 2]
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnsembleRecipe {
+    /// The student recipe every member is trained from, relative to the
+    /// ensemble recipe's file.
+    pub member_recipe: PathBuf,
+    /// One member per DAgger seed (the member recipe's `seed` replaced).
+    pub seeds: Vec<u64>,
+}
+
+impl EnsembleRecipe {
+    /// Whether the recipe file at `path` is an ensemble recipe (it has a
+    /// `seeds` key) rather than a single student's.
+    pub fn is_ensemble_file(path: &Path) -> bool {
+        std::fs::read_to_string(path)
+            .ok()
+            .and_then(|t| t.parse::<toml::Table>().ok())
+            .is_some_and(|t| t.contains_key("seeds"))
+    }
+
+    /// Reads and checks the ensemble recipe at `path`: at least one seed,
+    /// no seed twice.
+    pub fn load(path: &Path) -> Result<Self, RecipeError> {
+        let text = std::fs::read_to_string(path).map_err(|source| RecipeError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let r: Self = toml::from_str(&text).map_err(|e| RecipeError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        check(!r.seeds.is_empty(), "seeds", || {
+            "must list at least one seed".into()
+        })?;
+        let mut sorted = r.seeds.clone();
+        sorted.sort_unstable();
+        sorted.dedup();
+        check(sorted.len() == r.seeds.len(), "seeds", || {
+            format!("lists a seed twice: {:?}", r.seeds)
+        })?;
+        Ok(r)
+    }
+
+    /// The member recipe's file, resolved against `path`, the ensemble
+    /// recipe's own file.
+    pub fn member_recipe_path(&self, path: &Path) -> PathBuf {
+        if self.member_recipe.is_absolute() {
+            self.member_recipe.clone()
+        } else {
+            path.parent()
+                .unwrap_or(Path::new("."))
+                .join(&self.member_recipe)
+        }
+    }
+}
+
 /// The recipe file a `--recipe` argument names: a path to a TOML file, or
 /// the name of a registered model (its recipe).
 pub fn recipe_path(
@@ -548,6 +612,52 @@ mod tests {
     }
 
     #[test]
+    fn a_bad_ensemble_recipe_names_what_is_wrong() {
+        let dir = std::env::temp_dir().join(format!("vr-ens-recipe-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let write = |name: &str, text: &str| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let ok = write("ok.toml", "member_recipe = \"m.toml\"\nseeds = [2, 0]\n");
+        assert!(EnsembleRecipe::is_ensemble_file(&ok));
+        let r = EnsembleRecipe::load(&ok).unwrap();
+        assert_eq!(r.seeds, vec![2, 0]);
+        assert_eq!(r.member_recipe_path(&ok), dir.join("m.toml"));
+        for (name, text, what) in [
+            (
+                "empty.toml",
+                "member_recipe = \"m.toml\"\nseeds = []\n",
+                "seeds",
+            ),
+            (
+                "twice.toml",
+                "member_recipe = \"m.toml\"\nseeds = [1, 1]\n",
+                "twice",
+            ),
+            (
+                "extra.toml",
+                "member_recipe = \"m.toml\"\nseeds = [1]\nrounds = 3\n",
+                "rounds",
+            ),
+            ("none.toml", "seeds = [1]\n", "member_recipe"),
+        ] {
+            let e = EnsembleRecipe::load(&write(name, text))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(what), "{name}: {e}");
+        }
+        // A single student's recipe is not an ensemble's.
+        assert!(!EnsembleRecipe::is_ensemble_file(
+            &recipes_dir().join("student-splits-unseen.toml")
+        ));
+        assert!(EnsembleRecipe::is_ensemble_file(
+            &recipes_dir().join("student-splits-unseen-ensemble.toml")
+        ));
+    }
+
+    #[test]
     fn every_recipe_file_loads_and_round_trips() {
         let mut n = 0;
         for f in std::fs::read_dir(recipes_dir()).unwrap() {
@@ -560,6 +670,13 @@ mod tests {
                         .unwrap(),
                     r
                 );
+            } else if EnsembleRecipe::is_ensemble_file(&p) {
+                // Its member recipe is a student recipe of this directory.
+                let e = EnsembleRecipe::load(&p).unwrap();
+                let m = e.member_recipe_path(&p);
+                assert!(m.is_file(), "{name}: {}", m.display());
+                assert!(!EnsembleRecipe::is_ensemble_file(&m), "{name}");
+                let _: StudentRecipe = load(&m, &StudentOverrides::default()).unwrap();
             } else if name.starts_with("student-") {
                 let r: StudentRecipe = load(&p, &StudentOverrides::default()).unwrap();
                 assert_eq!(

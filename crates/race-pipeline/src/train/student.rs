@@ -39,7 +39,7 @@ use race_env::{EnvConfig, EvalConfig, EvalReport, Track, evaluate_with_renderer}
 use crate::card::{
     CardDetails, CardRecipe, ModelCard, ModelKind, Parents, Provenance, StudentDetails,
 };
-use crate::recipe::{Select, StudentRecipe};
+use crate::recipe::{EnsembleRecipe, Select, StudentOverrides, StudentRecipe};
 use crate::registry::Registry;
 
 /// The robustness probes run after every round with `select = robust`: 60
@@ -518,10 +518,190 @@ pub fn average_saved_rounds(
     Ok(card)
 }
 
+/// Where an ensemble written to `out` keeps the member of DAgger `seed`:
+/// beside `out`, named after the member recipe's file — its own name for
+/// the member recipe's own seed (the student that recipe trains alone),
+/// `-s<seed>` appended for the others.
+pub fn ensemble_member_path(
+    out: &Path,
+    member_recipe: &Path,
+    recipe_seed: u64,
+    seed: u64,
+) -> PathBuf {
+    let stem = member_recipe
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "student".into());
+    let name = if seed == recipe_seed {
+        format!("{stem}.safetensors")
+    } else {
+        format!("{stem}-s{seed}.safetensors")
+    };
+    out.with_file_name(name)
+}
+
+/// Whether the checkpoint at `path` is the member `recipe` trains: its
+/// card records the recipe's DAgger and network settings and its seed.
+fn is_member_of(path: &Path, recipe: &StudentRecipe, registry: &Registry) -> Result<bool> {
+    let card = ModelCard::read(path)?;
+    let s = setup(recipe, registry)?;
+    Ok(match &card.details {
+        CardDetails::Student(d) => {
+            d.dagger == s.dagger && d.student == s.tcn && card.provenance.seed == recipe.seed
+        }
+        _ => false,
+    })
+}
+
+/// Trains the ensemble of the recipe file `file` ([`EnsembleRecipe`]):
+/// one member per seed from the member recipe (with `overrides`, its seed
+/// replaced), each with its card at [`ensemble_member_path`], then the
+/// ensemble file `out` (`.toml`, [`crate::models::EnsembleFile`]) listing
+/// them, written as one unit. A member whose checkpoint already exists
+/// with the card of that seed and those settings is kept, not retrained
+/// (an interrupted ensemble resumes); one with another card is an error
+/// unless `force`. `--seed` cannot be overridden (the recipe lists the
+/// seeds). Returns the members' paths.
+pub fn train_ensemble(
+    file: &Path,
+    overrides: &StudentOverrides,
+    registry: &Registry,
+    out: &Path,
+    rounds_dir: Option<&Path>,
+    force: bool,
+) -> Result<Vec<PathBuf>> {
+    let ens = EnsembleRecipe::load(file)?;
+    if overrides.seed.is_some() {
+        bail!(
+            "{}: an ensemble recipe lists its seeds ({:?}); --seed does not apply",
+            file.display(),
+            ens.seeds
+        );
+    }
+    if out.extension().is_none_or(|e| e != "toml") {
+        bail!(
+            "--out `{}` of an ensemble must end in `.toml`",
+            out.display()
+        );
+    }
+    let member_file = ens.member_recipe_path(file);
+    let base: StudentRecipe = crate::recipe::load(&member_file, overrides)?;
+    let mut members = Vec::with_capacity(ens.seeds.len());
+    for &seed in &ens.seeds {
+        let recipe = StudentRecipe {
+            seed,
+            ..base.clone()
+        };
+        let path = ensemble_member_path(out, &member_file, base.seed, seed);
+        if path.exists() {
+            if is_member_of(&path, &recipe, registry)? {
+                println!(
+                    "member seed {seed}: {} already trained, kept",
+                    path.display()
+                );
+                members.push(path);
+                continue;
+            }
+            if !force {
+                bail!(
+                    "{} exists but is not the seed-{seed} member of {} (another card): pass --force to retrain it",
+                    path.display(),
+                    file.display()
+                );
+            }
+        }
+        println!("member seed {seed} -> {}", path.display());
+        let rounds = rounds_dir.map(|d| d.join(format!("s{seed}")));
+        train(
+            &recipe,
+            registry,
+            &path,
+            &super::log_path(&path),
+            rounds.as_deref(),
+        )?;
+        members.push(path);
+    }
+    write_ensemble_file(out, file, &members)?;
+    Ok(members)
+}
+
+/// Writes the ensemble file `out` listing `members` (by file name when
+/// they sit beside it), as one unit.
+pub fn write_ensemble_file(out: &Path, recipe: &Path, members: &[PathBuf]) -> Result<()> {
+    let dir = out.parent().unwrap_or(Path::new(""));
+    let list: Vec<String> = members
+        .iter()
+        .map(|m| {
+            let shown = m.strip_prefix(dir).unwrap_or(m);
+            format!("{:?}", shown.display().to_string())
+        })
+        .collect();
+    let text = format!(
+        "# A student ensemble, flown with the mean action of its members\n# (written by `train_student --recipe {}`).\nmembers = [{}]\n",
+        recipe.display(),
+        list.join(", ")
+    );
+    byol_encoder::checkpoint::write_atomic(out, text.as_bytes())
+        .with_context(|| format!("writing {}", out.display()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::recipe::{StudentOverrides, load};
+    use crate::recipe::load;
+
+    /// Members are named after the member recipe; one already trained with
+    /// the recipe's card is kept (no training runs here), one with another
+    /// card is refused, and `--seed` does not apply to an ensemble.
+    #[test]
+    fn an_ensemble_keeps_trained_members_and_refuses_others() {
+        let r = Registry::shipped().unwrap();
+        let recipes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/recipes");
+        let member = recipes.join("student-splits-unseen.toml");
+        let out = Path::new("/x/ens.toml");
+        assert_eq!(
+            ensemble_member_path(out, &member, 0, 0),
+            Path::new("/x/student-splits-unseen.safetensors")
+        );
+        assert_eq!(
+            ensemble_member_path(out, &member, 0, 2),
+            Path::new("/x/student-splits-unseen-s2.safetensors")
+        );
+        let dir = std::env::temp_dir().join(format!("vr-ensemble-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("ens-recipe.toml");
+        std::fs::write(
+            &file,
+            format!(
+                "member_recipe = {:?}\nseeds = [0]\n",
+                member.display().to_string()
+            ),
+        )
+        .unwrap();
+        // The shipped Split-S student is seed 0 of its recipe: kept as is.
+        let shipped = r.weights(r.get("student-splits-unseen").unwrap());
+        std::fs::copy(&shipped, dir.join("student-splits-unseen.safetensors")).unwrap();
+        let out = dir.join("ens.toml");
+        let none = StudentOverrides::default();
+        let m = train_ensemble(&file, &none, &r, &out, None, false).unwrap();
+        assert_eq!(m, vec![dir.join("student-splits-unseen.safetensors")]);
+        assert_eq!(crate::models::student_members(&out).unwrap(), m);
+        // Another recipe's student under a member's name is not kept.
+        let circle = r.weights(r.get("student-circle-unseen").unwrap());
+        std::fs::copy(&circle, dir.join("student-splits-unseen.safetensors")).unwrap();
+        let e = train_ensemble(&file, &none, &r, &out, None, false).unwrap_err();
+        assert!(format!("{e:#}").contains("--force"), "{e:#}");
+        let seeded = StudentOverrides {
+            seed: Some(3),
+            ..Default::default()
+        };
+        let e = train_ensemble(&file, &seeded, &r, &out, None, false).unwrap_err();
+        assert!(format!("{e:#}").contains("--seed"), "{e:#}");
+        let e = train_ensemble(&file, &none, &r, &dir.join("ens.safetensors"), None, false)
+            .unwrap_err();
+        assert!(format!("{e:#}").contains(".toml"), "{e:#}");
+    }
 
     /// Rounds sort by number (10 after 9), other files are skipped, and a
     /// directory without rounds is an error naming it.
