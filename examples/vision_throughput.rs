@@ -2,14 +2,16 @@
 //! batch of envs, with the time of each stage.
 //!
 //! `cargo run --release --example vision_throughput [-- --envs 64] [--steps 200]
-//! [--encoder NAME|PATH | --width W]`
+//! [--encoder NAME|PATH | --width W] [--members K]`
 //!
 //! Uses the shipped encoder (`models/encoder.safetensors`; a fresh one if
 //! absent), or the one `--encoder` names, or a fresh encoder of `--width`
 //! times the default channels (speed does not depend on the weights), and a
 //! default-size TCN student (untrained, for the same reason), on `circle`,
 //! and prints env steps per second and the encoder's images per second in
-//! the loop. Run it on an otherwise idle machine.
+//! the loop; `--members K` times an ensemble of K such students on the one
+//! encoder (`policy_tcn::StudentEnsemble`) instead. Run it on an otherwise
+//! idle machine.
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
@@ -20,7 +22,7 @@ use anyhow::Result;
 use byol_encoder::{Encoder, EncoderConfig};
 use clap::Parser;
 use gate_render::{ImageBatch, RenderSettings, Renderer, RendererConfig};
-use policy_tcn::{TcnConfig, TcnStudent, VisionStudent};
+use policy_tcn::{StudentEnsemble, TcnConfig, TcnStudent, VisionStudent};
 use race_env::{ACTION_DIM, EnvConfig, RaceVecEnv, STUDENT_STATE_DIM, StepBuffers, Track, VecEnv};
 
 /// Measure the vision student's closed-loop throughput.
@@ -40,6 +42,44 @@ struct Cli {
     /// instead (as a recipe's `width`).
     #[arg(long)]
     width: Option<f64>,
+    /// Time an ensemble of this many students on the one encoder.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    members: u64,
+}
+
+/// The student timed: one network, or an ensemble.
+enum Timed {
+    One(Box<VisionStudent>),
+    Many(Box<StudentEnsemble>),
+}
+
+impl Timed {
+    fn step_features(&self, images: &ImageBatch, state: &[f32]) -> policy_tcn::Result<Vec<f32>> {
+        match self {
+            Timed::One(s) => s.step_features(images, state),
+            Timed::Many(e) => e.step_features(images, state),
+        }
+    }
+
+    fn push_and_act(&mut self, f: &[f32], actions: &mut [f32]) -> policy_tcn::Result<()> {
+        match self {
+            Timed::One(s) => {
+                s.push(f);
+                s.act_from_history(actions)
+            }
+            Timed::Many(e) => {
+                e.push(f);
+                e.act_from_history(actions)
+            }
+        }
+    }
+
+    fn reset_env(&mut self, i: usize) {
+        match self {
+            Timed::One(s) => s.reset_env(i),
+            Timed::Many(e) => e.reset_env(i),
+        }
+    }
 }
 
 fn main() -> Result<()> {
@@ -65,7 +105,17 @@ fn main() -> Result<()> {
         embedding_dim: encoder.config().embedding_dim(),
         ..Default::default()
     };
-    let mut student = VisionStudent::new(TcnStudent::new(cfg, 0)?, encoder)?;
+    let mut student = if cli.members == 1 {
+        Timed::One(Box::new(VisionStudent::new(
+            TcnStudent::new(cfg, 0)?,
+            encoder,
+        )?))
+    } else {
+        let members = (0..cli.members)
+            .map(|k| TcnStudent::new(cfg.clone(), k))
+            .collect::<policy_tcn::Result<Vec<_>>>()?;
+        Timed::Many(Box::new(StudentEnsemble::new(members, encoder)?))
+    };
     let mut env_cfg = EnvConfig::for_track(Track::circle());
     env_cfg.init.along_track_prob = 1.0;
     let mut env = RaceVecEnv::new(env_cfg, n, 0)?;
@@ -89,8 +139,7 @@ fn main() -> Result<()> {
         env.write_student_state(&mut state)?;
         let f = student.step_features(&images, &state)?;
         let c = Instant::now();
-        student.push(&f);
-        student.act_from_history(&mut actions)?;
+        student.push_and_act(&f, &mut actions)?;
         let d = Instant::now();
         env.step(&actions, &mut buf)?;
         for i in 0..n {
@@ -106,7 +155,9 @@ fn main() -> Result<()> {
     let total: Duration = t.iter().sum();
     let per = |d: Duration| d.as_secs_f64() * 1e3 / steps as f64;
     println!(
-        "{n} envs, {steps} steps (after 10 warm-up): {:.0} env steps/s",
+        "{n} envs, {steps} steps (after 10 warm-up), {} student{}: {:.0} env steps/s",
+        cli.members,
+        if cli.members == 1 { "" } else { "s" },
         (n * steps) as f64 / total.as_secs_f64()
     );
     println!(

@@ -9,6 +9,7 @@
 //! TCN forward, not one encoder pass.
 
 use byol_encoder::Encoder;
+use gate_render::ImageBatch;
 use race_env::{Policy, PolicyInput, RaceError};
 
 use crate::error::{PolicyError, Result};
@@ -94,6 +95,13 @@ impl StudentEnsemble {
         &self.encoder
     }
 
+    /// The per-step inputs `[z_t, s̄_t]` of a batch (`n × input_dim`): the
+    /// shared encoder's embedding of each image beside its student state,
+    /// computed once for all members.
+    pub fn step_features(&self, images: &ImageBatch, student_state: &[f32]) -> Result<Vec<f32>> {
+        step_features(&self.encoder, images, student_state)
+    }
+
     /// Appends one step of features (`n × input_dim`) to every member's
     /// histories.
     pub fn push(&mut self, features: &[f32]) {
@@ -171,7 +179,9 @@ impl Policy for StudentEnsemble {
             policy: "student ensemble".into(),
             message: "needs camera images".into(),
         })?;
-        let f = step_features(&self.encoder, images, input.student_state).map_err(err)?;
+        let f = self
+            .step_features(images, input.student_state)
+            .map_err(err)?;
         self.push(&f);
         self.act_from_history(actions).map_err(err)
     }
@@ -187,7 +197,6 @@ mod tests {
     use crate::student::VisionStudent;
     use crate::tcn::TcnConfig;
     use byol_encoder::EncoderConfig;
-    use gate_render::ImageBatch;
     use race_env::{STUDENT_STATE_DIM, TEACHER_OBS_DIM};
 
     fn encoder() -> Encoder {

@@ -589,12 +589,14 @@ mod tests {
     fn every_registered_card_reads_and_round_trips() {
         let r = Registry::shipped().unwrap();
         for e in r.entries() {
-            let path = r.weights(e);
-            let card = ModelCard::read(&path).unwrap_or_else(|err| panic!("{err}"));
-            assert_eq!(card.kind, e.kind, "{}", e.name);
-            assert_eq!(card.track, e.track, "{}", e.name);
-            let again = ModelCard::from_json(&card.to_json(), &path).unwrap();
-            assert_eq!(again, card, "{}", e.name);
+            // An ensemble's cards are its members'.
+            for path in crate::models::student_members(&r.weights(e)).unwrap() {
+                let card = ModelCard::read(&path).unwrap_or_else(|err| panic!("{err}"));
+                assert_eq!(card.kind, e.kind, "{}", e.name);
+                assert_eq!(card.track, e.track, "{}", e.name);
+                let again = ModelCard::from_json(&card.to_json(), &path).unwrap();
+                assert_eq!(again, card, "{}", e.name);
+            }
         }
     }
 
@@ -606,11 +608,14 @@ mod tests {
         let e = card.training_exposure();
         assert!(e.starts_with("visual disturbances seen"), "{e}");
         assert!(e.contains("hue probes"), "{e}");
-        // The default, the paper's protocol, saw none and was kept by clean laps.
+        // The default, the paper's protocol, saw none and was kept by clean
+        // laps (every member of an ensemble).
         let s = r.student_for("splits").unwrap();
-        let e = ModelCard::read(r.weights(s)).unwrap().training_exposure();
-        assert!(e.starts_with("visual disturbances unseen"), "{e}");
-        assert!(e.contains("kept by clean laps"), "{e}");
+        for m in crate::models::student_members(&r.weights(s)).unwrap() {
+            let e = ModelCard::read(&m).unwrap().training_exposure();
+            assert!(e.starts_with("visual disturbances unseen"), "{e}");
+            assert!(e.contains("kept by clean laps"), "{e}");
+        }
         assert!(legacy_fixed_noise("x -- --state-noise 0.1"));
         assert!(!legacy_fixed_noise("x -- --state-noise 0 --seed 1"));
     }

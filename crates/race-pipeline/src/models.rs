@@ -352,8 +352,14 @@ mod tests {
                 exposure.contains("visual disturbances unseen"),
                 "{exposure}"
             );
-            // Its encoder pasted nothing: nothing is added.
-            assert_eq!(s.exposure(), exposure);
+            // Its encoder pasted nothing: nothing is added (an ensemble
+            // says it is one, and what each member saw).
+            if s.members.is_empty() {
+                assert_eq!(s.exposure(), exposure);
+            } else {
+                assert_eq!(s.exposure(), ensemble_exposure(&s.members));
+                assert!(s.exposure().ends_with(&exposure), "{}", s.exposure());
+            }
             let (t, _) = teacher_model_of(&r, &s.path).unwrap();
             assert_eq!(t, shipped_teacher_path(&r, track).unwrap());
             // The second set saw them and says so.

@@ -231,6 +231,25 @@ impl Registry {
                     )));
                 }
             }
+            // A student ensemble's weights are an ensemble file: its members too.
+            let w = root.join(&e.weights);
+            if crate::models::is_ensemble(&w) {
+                if e.kind != ModelKind::Student {
+                    return Err(invalid(format!(
+                        "model `{}`: an ensemble file is a student's weights, not a {}'s",
+                        e.name, e.kind
+                    )));
+                }
+                let members = crate::models::student_members(&w)
+                    .map_err(|err| invalid(format!("model `{}`: {err:#}", e.name)))?;
+                if let Some(m) = members.iter().find(|m| !m.is_file()) {
+                    return Err(invalid(format!(
+                        "model `{}`: ensemble member {} does not exist",
+                        e.name,
+                        m.display()
+                    )));
+                }
+            }
         }
         for (track, m) in &file.tracks {
             for (field, name, kind) in [
@@ -465,5 +484,37 @@ description = "test"
             assert!(e.contains(needle), "{text}: {e}");
             assert!(e.contains("index.toml"), "{e}");
         }
+    }
+
+    #[test]
+    fn an_ensemble_entry_needs_every_member() {
+        let dir = scratch("ensemble");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("r.toml"), "").unwrap();
+        std::fs::write(dir.join("a.safetensors"), "").unwrap();
+        std::fs::write(
+            dir.join("e.toml"),
+            "members = [\"a.safetensors\", \"b.safetensors\"]\n",
+        )
+        .unwrap();
+        let entry = |kind: &str| {
+            format!(
+                "schema_version = 1\n[[model]]\nname = \"e\"\nkind = \"{kind}\"\ntrack = \"circle\"\nweights = \"e.toml\"\nrecipe = \"r.toml\"\ndescription = \"\"\n"
+            )
+        };
+        let e = Registry::open(index_in(&dir, &entry("student")))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("b.safetensors") && e.contains("does not exist"),
+            "{e}"
+        );
+        let e = Registry::open(index_in(&dir, &entry("teacher")))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("student's weights"), "{e}");
+        std::fs::write(dir.join("b.safetensors"), "").unwrap();
+        let r = Registry::open(index_in(&dir, &entry("student"))).unwrap();
+        assert!(r.weights(r.get("e").unwrap()).is_file());
     }
 }

@@ -772,39 +772,73 @@ mod tests {
     fn the_shipped_recipes_reproduce_their_cards() {
         let r = Registry::shipped().unwrap();
         let mut n = 0;
+        let mut ensembles = 0;
         for e in r.entries().iter().filter(|e| e.kind == ModelKind::Student) {
-            let recipe: StudentRecipe = load(&r.recipe(e), &StudentOverrides::default()).unwrap();
-            let s = setup(&recipe, &r).unwrap();
-            let card = ModelCard::read(r.weights(e)).unwrap();
-            let CardDetails::Student(d) = &card.details else {
-                panic!("{}: not a student card", e.name)
+            // An ensemble: each member is its member recipe at its seed, and
+            // the ensemble file lists exactly those members.
+            let file = r.recipe(e);
+            let members: Vec<(StudentRecipe, PathBuf)> = if EnsembleRecipe::is_ensemble_file(&file)
+            {
+                ensembles += 1;
+                let ens = EnsembleRecipe::load(&file).unwrap();
+                let member_file = ens.member_recipe_path(&file);
+                let base: StudentRecipe = load(&member_file, &StudentOverrides::default()).unwrap();
+                let listed = crate::models::student_members(&r.weights(e)).unwrap();
+                let expected: Vec<PathBuf> = ens
+                    .seeds
+                    .iter()
+                    .map(|&seed| ensemble_member_path(&r.weights(e), &member_file, base.seed, seed))
+                    .collect();
+                assert_eq!(listed, expected, "{}: members", e.name);
+                ens.seeds
+                    .iter()
+                    .zip(listed)
+                    .map(|(&seed, p)| {
+                        (
+                            StudentRecipe {
+                                seed,
+                                ..base.clone()
+                            },
+                            p,
+                        )
+                    })
+                    .collect()
+            } else {
+                vec![(
+                    load(&file, &StudentOverrides::default()).unwrap(),
+                    r.weights(e),
+                )]
             };
-            assert_eq!(s.dagger, d.dagger, "{}: dagger", e.name);
-            assert_eq!(s.tcn, d.student, "{}: tcn", e.name);
-            assert_eq!(
-                d.rounds_done,
-                recipe.rounds.min(d.rounds_done),
-                "{}",
-                e.name
-            );
-            assert_eq!(card.provenance.seed, recipe.seed, "{}", e.name);
-            let parent = |f: &str| r.resolve(card.parent(f, &r.weights(e)).unwrap());
-            assert_eq!(parent("teacher"), s.teacher_path, "{}", e.name);
-            assert_eq!(parent("encoder"), s.encoder_path, "{}", e.name);
-            // The probes the kept round was selected with.
-            assert_eq!(card.probes.len(), s.probes.len(), "{}: probes", e.name);
-            for (p, c) in card.probes.iter().zip(&s.probes) {
-                assert_eq!(
-                    p.disturbances.blue_boxes, c.distractors.blue_boxes,
-                    "{}",
-                    e.name
-                );
-                assert_eq!(p.disturbances.hue_shift, c.render.hue_shift, "{}", e.name);
+            for (recipe, weights) in members {
+                let name = format!("{} ({})", e.name, weights.display());
+                let s = setup(&recipe, &r).unwrap();
+                let card = ModelCard::read(&weights).unwrap();
+                let CardDetails::Student(d) = &card.details else {
+                    panic!("{name}: not a student card")
+                };
+                assert_eq!(s.dagger, d.dagger, "{name}: dagger");
+                assert_eq!(s.tcn, d.student, "{name}: tcn");
+                assert_eq!(d.rounds_done, recipe.rounds.min(d.rounds_done), "{name}");
+                assert_eq!(card.provenance.seed, recipe.seed, "{name}");
+                let parent = |f: &str| r.resolve(card.parent(f, &weights).unwrap());
+                assert_eq!(parent("teacher"), s.teacher_path, "{name}");
+                assert_eq!(parent("encoder"), s.encoder_path, "{name}");
+                // The probes the kept round was selected with.
+                assert_eq!(card.probes.len(), s.probes.len(), "{name}: probes");
+                for (p, c) in card.probes.iter().zip(&s.probes) {
+                    assert_eq!(
+                        p.disturbances.blue_boxes, c.distractors.blue_boxes,
+                        "{name}"
+                    );
+                    assert_eq!(p.disturbances.hue_shift, c.render.hue_shift, "{name}");
+                }
             }
             n += 1;
         }
-        // Two per track: the paper's protocol and disturbances seen.
-        assert_eq!(n, 6);
+        assert!(ensembles <= 3, "{ensembles} ensembles");
+        // Two per track, the paper's protocol and disturbances seen, and the
+        // single students that the ensembles' first members are.
+        assert_eq!(n, 6 + ensembles);
     }
 
     /// `select = augmented` probes the clean scene (no test disturbance)
