@@ -13,6 +13,8 @@
 //! - [`tables`]: the paper's evaluation grid (Tables I–III, drift);
 //!   [`encoder_report`], [`probe`]: the encoder and student analyses;
 //!   [`occlusion`]: how the tables' distractor placements cover the gates;
+//!   [`sensitivity`]: how far a disturbance moves the student's action,
+//!   step by step along its clean flight;
 //!   [`compare`]: two arms of students (one per seed) compared on their
 //!   tables, with a permutation test;
 //! - [`race`], [`models`], [`flight`], [`plot`], [`optimal`]: loading and
@@ -45,6 +47,7 @@ pub mod race;
 pub mod recipe;
 pub mod registry;
 pub mod rollout;
+pub mod sensitivity;
 pub mod tables;
 pub mod train;
 
