@@ -1,7 +1,8 @@
 //! End to end, vision in the loop: the default students shipped in
 //! `models/` (the paper's protocol, trained by the `train_student` example
-//! from `configs/recipes/student-<track>-unseen.toml`) load with the encoder their
-//! manifests name and race their tracks from the camera and partial state
+//! from `configs/recipes/student-<track>-unseen.toml`, or an ensemble of
+//! its seeds from `student-<track>-unseen-ensemble.toml` where the registry
+//! names one) load with the encoder their manifests name and race their tracks from the camera and partial state
 //! under the evaluation protocol (start jitter ±0.1 m, lavapipe rendering
 //! every control step) with a lap time within 3 % of their teacher's (the
 //! one their manifest names): circle in every one of 5 episodes, figure8 and Split-S
