@@ -425,7 +425,7 @@ mod tests {
     #[test]
     fn an_ensemble_file_loads_its_members_on_their_one_encoder() {
         let r = Registry::shipped().unwrap();
-        let circle = shipped_student_path(&r, "circle").unwrap();
+        let circle = r.weights(r.get("student-circle-unseen").unwrap());
         let p = ensemble_file("pair", &[&circle, &circle]);
         assert_eq!(
             student_members(&p).unwrap(),
@@ -436,7 +436,7 @@ mod tests {
         assert!(matches!(&s.student, StudentPolicy::Ensemble(e) if e.len() == 2));
         assert_eq!(s.encoder_path, r.resolve("encoder"));
         assert!(s.describe().contains("ensemble of 2"), "{}", s.describe());
-        let one = shipped_student(&r, "circle").unwrap().unwrap().exposure();
+        let one = student_from(&r, &circle).unwrap().exposure();
         assert_eq!(
             s.exposure(),
             format!("mean action of 2 students, each: {one}")
@@ -451,7 +451,7 @@ mod tests {
     #[test]
     fn a_bad_ensemble_file_is_an_error_naming_it() {
         let r = Registry::shipped().unwrap();
-        let unseen = shipped_student_path(&r, "circle").unwrap();
+        let unseen = r.weights(r.get("student-circle-unseen").unwrap());
         let seen = registry_seen(&r);
         // Members on different encoders cannot share one.
         let p = ensemble_file("mixed", &[&unseen, &seen]);
