@@ -23,7 +23,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use gate_render::{DistractorConfig, Renderer, RendererConfig};
-use race_env::{EvalConfig, Track};
+use race_env::{DisturbanceReport, EvalConfig, Track};
 use race_pipeline::models::{shipped_student_path, student_from, teacher_model_of};
 use race_pipeline::plot::{Panel, Series, line_panels};
 use race_pipeline::registry::Registry;
@@ -90,33 +90,11 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     let registry = Registry::shipped()?;
     let track = Track::load(&cli.track)?;
-    let mut label = Vec::new();
-    if cli.brightness != 1.0 {
-        label.push(format!("brightness {}", cli.brightness));
-    }
-    if cli.hue != 0.0 {
-        label.push(format!("hue {:+}", cli.hue));
-    }
-    if cli.blue_boxes > 0 {
-        label.push(format!("{} blue boxes", cli.blue_boxes));
-    }
-    if cli.random_objects > 0 {
-        label.push(format!("{} random objects", cli.random_objects));
-    }
-    if label.is_empty() {
-        bail!(
-            "no disturbance: give --blue-boxes, --random-objects, --hue or --brightness (else both copies see the same images)"
-        );
-    }
-    let disturbance = label.join(", ");
     let spath = match &cli.weights {
         Some(p) => p.clone(),
         None => shipped_student_path(&registry, &track.name)
             .with_context(|| format!("no student shipped for `{}`", track.name))?,
     };
-    let mut student = student_from(&registry, &spath)?;
-    let mut shadow = student_from(&registry, &spath)?;
-    let (tpath, mut teacher) = teacher_model_of(&registry, &spath)?;
     let mut eval = EvalConfig::for_track(track.clone());
     eval.episodes = cli.episodes;
     eval.seed = cli.seed + cli.placement * cli.episodes as u64;
@@ -129,6 +107,14 @@ fn main() -> Result<()> {
         random_objects: cli.random_objects,
         seed: distractor_seed,
     };
+    let Some(disturbance) = DisturbanceReport::of(&disturbed).label() else {
+        bail!(
+            "no disturbance: give --blue-boxes, --random-objects, --hue or --brightness (else both copies see the same images)"
+        );
+    };
+    let mut student = student_from(&registry, &spath)?;
+    let mut shadow = student_from(&registry, &spath)?;
+    let (tpath, mut teacher) = teacher_model_of(&registry, &spath)?;
     let mut r_clean = Renderer::new(RendererConfig::default())?;
     let mut r_dist = Renderer::new(RendererConfig::default())?;
     println!("{}; disturbed copy: {disturbance}", student.describe());

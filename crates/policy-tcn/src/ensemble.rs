@@ -10,10 +10,10 @@
 
 use byol_encoder::Encoder;
 use gate_render::ImageBatch;
-use race_env::{Policy, PolicyInput, RaceError};
+use race_env::{Policy, PolicyInput};
 
 use crate::error::{PolicyError, Result};
-use crate::student::{check_pair, step_features};
+use crate::student::{check_pair, step_features, vision_act};
 use crate::tcn::{StepHistory, TcnStudent};
 
 /// Vision students sharing one frozen encoder; acts with their mean action.
@@ -171,19 +171,11 @@ impl Policy for StudentEnsemble {
     }
 
     fn act(&mut self, input: &PolicyInput<'_>, actions: &mut [f32]) -> race_env::Result<()> {
-        let err = |e: PolicyError| RaceError::Policy {
-            policy: "student ensemble".into(),
-            message: e.to_string(),
-        };
-        let images = input.images.ok_or_else(|| RaceError::Policy {
-            policy: "student ensemble".into(),
-            message: "needs camera images".into(),
-        })?;
-        let f = self
-            .step_features(images, input.student_state)
-            .map_err(err)?;
-        self.push(&f);
-        self.act_from_history(actions).map_err(err)
+        vision_act("student ensemble", input, |images| {
+            let f = self.step_features(images, input.student_state)?;
+            self.push(&f);
+            self.act_from_history(actions)
+        })
     }
 
     fn reset(&mut self, env: usize) {

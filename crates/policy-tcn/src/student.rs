@@ -158,6 +158,24 @@ pub(crate) fn step_features(
     Ok(out)
 }
 
+/// One step of a vision policy's `race_env::Policy::act`: `step` on the
+/// camera images of `input`, an error reported as `policy`'s (also when the
+/// images are missing).
+pub(crate) fn vision_act(
+    policy: &str,
+    input: &PolicyInput<'_>,
+    step: impl FnOnce(&ImageBatch) -> Result<()>,
+) -> race_env::Result<()> {
+    let fail = |message: String| RaceError::Policy {
+        policy: policy.into(),
+        message,
+    };
+    let images = input
+        .images
+        .ok_or_else(|| fail("needs camera images".into()))?;
+    step(images).map_err(|e| fail(e.to_string()))
+}
+
 impl Policy for VisionStudent {
     fn name(&self) -> String {
         self.name.clone()
@@ -168,20 +186,12 @@ impl Policy for VisionStudent {
     }
 
     fn act(&mut self, input: &PolicyInput<'_>, actions: &mut [f32]) -> race_env::Result<()> {
-        let err = |e: PolicyError| RaceError::Policy {
-            policy: "student".into(),
-            message: e.to_string(),
-        };
-        let images = input.images.ok_or_else(|| RaceError::Policy {
-            policy: "student".into(),
-            message: "needs camera images".into(),
-        })?;
         self.ensure_envs(input.n);
-        let f = self
-            .step_features(images, input.student_state)
-            .map_err(err)?;
-        self.push(&f);
-        self.act_from_history(actions).map_err(err)
+        vision_act("student", input, |images| {
+            let f = self.step_features(images, input.student_state)?;
+            self.push(&f);
+            self.act_from_history(actions)
+        })
     }
 
     fn reset(&mut self, env: usize) {

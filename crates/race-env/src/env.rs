@@ -1121,6 +1121,19 @@ impl RaceVecEnv {
         self.envs[i].time_s
     }
 
+    /// Every env's ground truth for scripted controllers (state, target
+    /// gate, gates passed, episode time).
+    pub fn privileged(&self) -> Vec<crate::policy::Privileged> {
+        (0..self.envs.len())
+            .map(|i| crate::policy::Privileged {
+                state: *self.state(i),
+                target_gate: self.target_gate(i),
+                gates_passed: self.gates_passed(i),
+                time_s: self.episode_time_s(i),
+            })
+            .collect()
+    }
+
     /// Body poses of all envs, for the renderer.
     pub fn body_poses(&self) -> Vec<Pose> {
         self.envs

@@ -10,7 +10,7 @@ use crate::env::{
     ACTION_DIM, EnvConfig, EpisodeEnd, RaceVecEnv, STUDENT_STATE_DIM, TEACHER_OBS_DIM,
 };
 use crate::error::{RaceError, Result};
-use crate::policy::{Policy, PolicyInput, Privileged};
+use crate::policy::{Policy, PolicyInput};
 
 /// What to evaluate and under which disturbances.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -92,6 +92,45 @@ pub struct DisturbanceReport {
     pub state_noise_std: f32,
     /// Position drift rate (m/s).
     pub position_drift_m_s: f32,
+}
+
+impl DisturbanceReport {
+    /// The disturbance settings of `cfg`.
+    pub fn of(cfg: &EvalConfig) -> Self {
+        Self {
+            brightness: cfg.render.brightness,
+            hue_shift: cfg.render.hue_shift,
+            blue_boxes: cfg.distractors.blue_boxes,
+            random_objects: cfg.distractors.random_objects,
+            state_noise_std: cfg.env.disturbances.state_noise_std,
+            position_drift_m_s: cfg.env.disturbances.position_drift_m_s,
+        }
+    }
+
+    /// The disturbances present, as a report names them (`hue +0.5, 60
+    /// blue boxes`); `None` when there is none.
+    pub fn label(&self) -> Option<String> {
+        let mut dist = Vec::new();
+        if self.brightness != 1.0 {
+            dist.push(format!("brightness {}", self.brightness));
+        }
+        if self.hue_shift != 0.0 {
+            dist.push(format!("hue {:+}", self.hue_shift));
+        }
+        if self.blue_boxes > 0 {
+            dist.push(format!("{} blue boxes", self.blue_boxes));
+        }
+        if self.random_objects > 0 {
+            dist.push(format!("{} random objects", self.random_objects));
+        }
+        if self.state_noise_std > 0.0 {
+            dist.push(format!("state noise {}", self.state_noise_std));
+        }
+        if self.position_drift_m_s > 0.0 {
+            dist.push(format!("drift {} m/s", self.position_drift_m_s));
+        }
+        (!dist.is_empty()).then(|| dist.join(", "))
+    }
 }
 
 /// The result of [`evaluate`].
@@ -185,31 +224,10 @@ impl EvalReport {
             (Some(m), Some(s)) => format!("{m:.2} ± {s:.2}"),
             _ => "–".into(),
         };
-        let d = &self.disturbances;
-        let mut dist = Vec::new();
-        if d.brightness != 1.0 {
-            dist.push(format!("brightness {}", d.brightness));
-        }
-        if d.hue_shift != 0.0 {
-            dist.push(format!("hue {:+}", d.hue_shift));
-        }
-        if d.blue_boxes > 0 {
-            dist.push(format!("{} blue boxes", d.blue_boxes));
-        }
-        if d.random_objects > 0 {
-            dist.push(format!("{} random objects", d.random_objects));
-        }
-        if d.state_noise_std > 0.0 {
-            dist.push(format!("state noise {}", d.state_noise_std));
-        }
-        if d.position_drift_m_s > 0.0 {
-            dist.push(format!("drift {} m/s", d.position_drift_m_s));
-        }
-        let dist = if dist.is_empty() {
-            "none".to_string()
-        } else {
-            dist.join(", ")
-        };
+        let dist = self
+            .disturbances
+            .label()
+            .unwrap_or_else(|| "none".to_string());
         format!(
             "| {} | {} | {}/{} ({:.0} %) | {} | {} |",
             self.track,
@@ -344,14 +362,7 @@ impl ClosedLoop {
         let n = self.n;
         env.write_teacher_obs(&mut self.teacher)?;
         env.write_student_state(&mut self.student)?;
-        let privileged: Vec<Privileged> = (0..n)
-            .map(|i| Privileged {
-                state: *env.state(i),
-                target_gate: env.target_gate(i),
-                gates_passed: env.gates_passed(i),
-                time_s: env.episode_time_s(i),
-            })
-            .collect();
+        let privileged = env.privileged();
         let imgs = match renderer {
             Some(r) => {
                 r.render_into(&env.body_poses(), render, &mut self.images)?;
@@ -489,14 +500,7 @@ fn run_protocol(
         lap_time_std_s: std,
         lap_times_s: lap_times,
         failures,
-        disturbances: DisturbanceReport {
-            brightness: cfg.render.brightness,
-            hue_shift: cfg.render.hue_shift,
-            blue_boxes: cfg.distractors.blue_boxes,
-            random_objects: cfg.distractors.random_objects,
-            state_noise_std: cfg.env.disturbances.state_noise_std,
-            position_drift_m_s: cfg.env.disturbances.position_drift_m_s,
-        },
+        disturbances: DisturbanceReport::of(cfg),
         gate_in_view_fraction: in_view,
         mean_gates_passed,
         min_gate_clearance_m,

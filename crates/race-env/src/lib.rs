@@ -22,7 +22,9 @@ pub use env::{
 pub use error::{RaceError, Result};
 #[cfg(feature = "render")]
 pub use eval::evaluate_with_renderer;
-pub use eval::{ClosedLoop, EvalConfig, EvalReport, Failure, evaluate, wilson_interval};
+pub use eval::{
+    ClosedLoop, DisturbanceReport, EvalConfig, EvalReport, Failure, evaluate, wilson_interval,
+};
 pub use learn_core::{self, BoxSpace, VecEnv};
 pub use policy::{Policy, PolicyInput, Privileged};
 pub use track::{DRONE_RADIUS_M, Gate, StartPose, Track, WorldBox};

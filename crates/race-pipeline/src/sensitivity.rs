@@ -16,8 +16,7 @@
 use anyhow::{Result, bail};
 use gate_render::{ImageBatch, Renderer};
 use race_env::{
-    ACTION_DIM, EvalConfig, Policy, PolicyInput, Privileged, RaceVecEnv, STUDENT_STATE_DIM,
-    TEACHER_OBS_DIM,
+    ACTION_DIM, EvalConfig, Policy, PolicyInput, RaceVecEnv, STUDENT_STATE_DIM, TEACHER_OBS_DIM,
 };
 use serde::Serialize;
 
@@ -107,14 +106,7 @@ pub fn along_clean_flight(
     for _ in 0..max_steps {
         env.write_teacher_obs(&mut teacher_obs)?;
         env.write_student_state(&mut state)?;
-        let privileged: Vec<Privileged> = (0..n)
-            .map(|i| Privileged {
-                state: *env.state(i),
-                target_gate: env.target_gate(i),
-                gates_passed: env.gates_passed(i),
-                time_s: env.episode_time_s(i),
-            })
-            .collect();
+        let privileged = env.privileged();
         let poses = env.body_poses();
         clean_renderer.render_into(&poses, &eval.render, &mut clean_img)?;
         disturbed_renderer.render_into(&poses, &disturbed.render, &mut dist_img)?;
