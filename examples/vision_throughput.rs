@@ -42,7 +42,7 @@ struct Cli {
     /// instead (as a recipe's `width`).
     #[arg(long)]
     width: Option<f64>,
-    /// Time an ensemble of this many students on the one encoder.
+    /// Time an ensemble of this many students, all on the one encoder.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     members: u64,
 }
@@ -68,7 +68,7 @@ impl Timed {
                 s.act_from_history(actions)
             }
             Timed::Many(e) => {
-                e.push(f);
+                e.push(f)?;
                 e.act_from_history(actions)
             }
         }

@@ -1,25 +1,29 @@
-//! An ensemble of vision students on one frozen encoder: every member
-//! keeps its own history of `[z_t, s̄_t]` and the action flown is the mean
-//! of the members' actions (a deep ensemble, Lakshminarayanan et al. 2017).
+//! An ensemble of vision students on frozen encoders: every member keeps
+//! its own history of `[z_t, s̄_t]` and the action flown is the mean of the
+//! members' actions (a deep ensemble, Lakshminarayanan et al. 2017).
 //!
 //! Students distilled with different DAgger seeds from the same teacher
 //! and encoder fly the same line on clean views but can fail a disturbed
 //! view in different places; averaging their actions keeps the part they
-//! agree on. The image is encoded once per step, so a member costs one
-//! TCN forward, not one encoder pass.
+//! agree on. Members that read the same encoder share its pass: each image
+//! is encoded once per distinct encoder ([`StudentEnsemble::with_encoders`]
+//! for members on several), so a member costs one TCN forward.
 
 use byol_encoder::Encoder;
 use gate_render::ImageBatch;
-use race_env::{Policy, PolicyInput};
+use race_env::{Policy, PolicyInput, STUDENT_STATE_DIM};
 
 use crate::error::{PolicyError, Result};
 use crate::student::{check_pair, step_features, vision_act};
 use crate::tcn::{StepHistory, TcnStudent};
 
-/// Vision students sharing one frozen encoder; acts with their mean action.
+/// Vision students on one or more frozen encoders; acts with their mean
+/// action.
 pub struct StudentEnsemble {
-    encoder: Encoder,
+    encoders: Vec<Encoder>,
     members: Vec<TcnStudent>,
+    /// Index into `encoders` of each member's encoder.
+    member_encoder: Vec<usize>,
     histories: Vec<StepHistory>,
     name: String,
 }
@@ -28,23 +32,47 @@ impl std::fmt::Debug for StudentEnsemble {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("StudentEnsemble")
             .field("members", &self.members.len())
+            .field("encoders", &self.encoders.len())
             .finish_non_exhaustive()
     }
 }
 
 impl StudentEnsemble {
-    /// An ensemble of `members` on `encoder`. No member is an
+    /// An ensemble of `members` on one `encoder`. No member is an
     /// [`PolicyError::Config`] error; a member that does not read the
     /// encoder's embedding or the env's student state is
     /// [`PolicyError::Incompatible`], naming the member by its index.
     pub fn new(members: Vec<TcnStudent>, encoder: Encoder) -> Result<Self> {
+        let members = members.into_iter().map(|m| (0, m)).collect();
+        Self::with_encoders(vec![encoder], members)
+    }
+
+    /// An ensemble whose members read different encoders: `members` pairs
+    /// each student with the index of its encoder in `encoders`. Every
+    /// encoder embeds each image once per step, whatever the number of
+    /// members on it. No member, an encoder index out of range, or an
+    /// encoder no member reads is a [`PolicyError::Config`] error; a member
+    /// that does not read its encoder's embedding is
+    /// [`PolicyError::Incompatible`], naming the member by its index.
+    pub fn with_encoders(
+        encoders: Vec<Encoder>,
+        members: Vec<(usize, TcnStudent)>,
+    ) -> Result<Self> {
         if members.is_empty() {
             return Err(PolicyError::Config(
                 "StudentEnsemble: needs at least one member".into(),
             ));
         }
-        for (k, m) in members.iter().enumerate() {
-            check_pair(m, &encoder).map_err(|e| match e {
+        let mut used = vec![false; encoders.len()];
+        for (k, (e, m)) in members.iter().enumerate() {
+            let encoder = encoders.get(*e).ok_or_else(|| {
+                PolicyError::Config(format!(
+                    "StudentEnsemble: member {k} reads encoder {e}, but there are {}",
+                    encoders.len()
+                ))
+            })?;
+            used[*e] = true;
+            check_pair(m, encoder).map_err(|err| match err {
                 PolicyError::Incompatible {
                     what,
                     student,
@@ -54,16 +82,23 @@ impl StudentEnsemble {
                     student,
                     other,
                 },
-                e => e,
+                err => err,
             })?;
         }
+        if let Some(e) = used.iter().position(|u| !u) {
+            return Err(PolicyError::Config(format!(
+                "StudentEnsemble: no member reads encoder {e}"
+            )));
+        }
+        let (member_encoder, members): (Vec<usize>, Vec<TcnStudent>) = members.into_iter().unzip();
         let histories = members
             .iter()
             .map(|m| StepHistory::new(0, m.config().history, m.config().input_dim()))
             .collect();
         Ok(Self {
-            encoder,
+            encoders,
             members,
+            member_encoder,
             histories,
             name: "student ensemble".into(),
         })
@@ -90,32 +125,74 @@ impl StudentEnsemble {
         &self.members
     }
 
-    /// The shared frozen encoder.
-    pub fn encoder(&self) -> &Encoder {
-        &self.encoder
+    /// The frozen encoders (one unless built by
+    /// [`StudentEnsemble::with_encoders`]).
+    pub fn encoders(&self) -> &[Encoder] {
+        &self.encoders
     }
 
-    /// The per-step inputs `[z_t, s̄_t]` of a batch (`n × input_dim`): the
-    /// shared encoder's embedding of each image beside its student state,
-    /// computed once for all members.
+    /// The index into [`StudentEnsemble::encoders`] of member `k`'s encoder
+    /// (panics if `k` is not a member).
+    pub fn member_encoder(&self, k: usize) -> usize {
+        self.member_encoder[k]
+    }
+
+    /// The per-step inputs of a batch of `n` images, computed once for all
+    /// members: for each encoder in turn, its embedding of each image
+    /// beside the student state (`n × (d_e + state)`, the blocks
+    /// concatenated encoder after encoder; with one encoder, exactly a
+    /// single student's `[z_t, s̄_t]`).
     pub fn step_features(&self, images: &ImageBatch, student_state: &[f32]) -> Result<Vec<f32>> {
-        step_features(&self.encoder, images, student_state)
+        let mut out = Vec::new();
+        for e in &self.encoders {
+            out.extend(step_features(e, images, student_state)?);
+        }
+        Ok(out)
     }
 
-    /// Appends one step of features (`n × input_dim`) to every member's
-    /// histories.
-    pub fn push(&mut self, features: &[f32]) {
-        for (m, h) in self.members.iter().zip(&mut self.histories) {
+    /// Appends one step of [`StudentEnsemble::step_features`] to every
+    /// member's histories, each member reading its own encoder's block.
+    /// Features of the wrong length are a [`PolicyError::Shape`] error.
+    pub fn push(&mut self, features: &[f32]) -> Result<()> {
+        let dims: Vec<usize> = self
+            .encoders
+            .iter()
+            .map(|e| e.config().embedding_dim() + STUDENT_STATE_DIM)
+            .collect();
+        let per_env: usize = dims.iter().sum();
+        if !features.len().is_multiple_of(per_env) {
+            return Err(PolicyError::Shape {
+                what: "ensemble step features".into(),
+                expected: format!(
+                    "a multiple of {per_env} floats (all encoders' [z, s] of one env)"
+                ),
+                got: format!("{}", features.len()),
+            });
+        }
+        let n = features.len() / per_env;
+        let mut starts = Vec::with_capacity(dims.len());
+        let mut at = 0;
+        for d in &dims {
+            starts.push(at);
+            at += n * d;
+        }
+        for ((m, h), &e) in self
+            .members
+            .iter()
+            .zip(&mut self.histories)
+            .zip(&self.member_encoder)
+        {
             let cfg = m.config();
-            let c = cfg.input_dim();
-            let n = features.len() / c;
+            let c = dims[e];
+            let block = &features[starts[e]..starts[e] + n * c];
             if h.len() != n {
                 *h = StepHistory::new(n, cfg.history, c);
             }
             for i in 0..n {
-                h.push(i, &features[i * c..(i + 1) * c]);
+                h.push(i, &block[i * c..(i + 1) * c]);
             }
         }
+        Ok(())
     }
 
     /// Each member's actions from its current histories, member-major
@@ -173,7 +250,7 @@ impl Policy for StudentEnsemble {
     fn act(&mut self, input: &PolicyInput<'_>, actions: &mut [f32]) -> race_env::Result<()> {
         vision_act("student ensemble", input, |images| {
             let f = self.step_features(images, input.student_state)?;
-            self.push(&f);
+            self.push(&f)?;
             self.act_from_history(actions)
         })
     }
@@ -278,6 +355,57 @@ mod tests {
     }
 
     #[test]
+    fn members_on_two_encoders_fly_the_mean_of_their_students() {
+        let (e0, e1) = (
+            encoder(),
+            Encoder::new(EncoderConfig::default(), 7).unwrap(),
+        );
+        let s = e0.config().image_size;
+        let mut sa = VisionStudent::new(tcn(1, &e0), encoder()).unwrap();
+        let mut sb = VisionStudent::new(
+            tcn(2, &e1),
+            Encoder::new(EncoderConfig::default(), 7).unwrap(),
+        )
+        .unwrap();
+        let mut sc = VisionStudent::new(tcn(3, &e0), encoder()).unwrap();
+        // Member order need not follow the encoders'.
+        let mut e = StudentEnsemble::with_encoders(
+            vec![e0, e1],
+            vec![
+                (0, tcn(1, &encoder())),
+                (1, tcn(2, &encoder())),
+                (0, tcn(3, &encoder())),
+            ],
+        )
+        .unwrap();
+        assert_eq!(
+            (e.len(), e.encoders().len(), e.member_encoder(1)),
+            (3, 2, 1)
+        );
+        let (ya, yb, yc, ye) = (
+            fly(&mut sa, 2, 5, s),
+            fly(&mut sb, 2, 5, s),
+            fly(&mut sc, 2, 5, s),
+            fly(&mut e, 2, 5, s),
+        );
+        for t in 0..5 {
+            for j in 0..8 {
+                let mean = (ya[t][j] + yb[t][j] + yc[t][j]) / 3.0;
+                assert!((ye[t][j] - mean).abs() < 1e-5, "step {t}, {j}");
+            }
+        }
+        // The second encoder's embedding is its own: its member on the
+        // first encoder acts otherwise.
+        let mut wrong = VisionStudent::new(tcn(2, &encoder()), encoder()).unwrap();
+        let yw = fly(&mut wrong, 2, 5, s);
+        let differ = (0..5)
+            .flat_map(|t| (0..8).map(move |j| (t, j)))
+            .map(|(t, j)| (yw[t][j] - yb[t][j]).abs())
+            .fold(0.0f32, f32::max);
+        assert!(differ > 1e-4, "the two encoders embed alike: {differ}");
+    }
+
+    #[test]
     fn bad_ensembles_are_typed_errors() {
         let enc = encoder();
         let e = StudentEnsemble::new(Vec::new(), encoder()).unwrap_err();
@@ -294,5 +422,22 @@ mod tests {
         .unwrap();
         let e = StudentEnsemble::new(vec![tcn(0, &enc), wrong], enc).unwrap_err();
         assert!(e.to_string().contains("ensemble member 1"), "{e}");
+        // An encoder index past the list, an encoder nobody reads.
+        let e = StudentEnsemble::with_encoders(vec![encoder()], vec![(1, tcn(0, &encoder()))])
+            .unwrap_err();
+        assert!(
+            matches!(e, PolicyError::Config(_)) && e.to_string().contains("member 0"),
+            "{e}"
+        );
+        let e = StudentEnsemble::with_encoders(
+            vec![encoder(), encoder()],
+            vec![(0, tcn(0, &encoder()))],
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("no member reads encoder 1"), "{e}");
+        // Features of no whole number of envs.
+        let mut one = StudentEnsemble::new(vec![tcn(0, &encoder())], encoder()).unwrap();
+        let e = one.push(&[0.0; 5]).unwrap_err();
+        assert!(matches!(e, PolicyError::Shape { .. }), "{e}");
     }
 }

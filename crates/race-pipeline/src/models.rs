@@ -3,8 +3,8 @@
 //! their model cards ([`crate::card`]) name.
 //!
 //! A student path is a checkpoint (`.safetensors`) or an ensemble file
-//! (`.toml`, [`EnsembleFile`]): students that share one encoder and
-//! teacher, flown as one policy with their mean action
+//! (`.toml`, [`EnsembleFile`]): students of one teacher, each on the
+//! encoder its card names, flown as one policy with their mean action
 //! ([`policy_tcn::StudentEnsemble`]).
 
 use std::path::{Path, PathBuf};
@@ -25,7 +25,8 @@ use crate::registry::{Registry, StudentSet};
 /// members = ["student-s0.safetensors", "student-s1.safetensors", "student-s2.safetensors"]
 /// ```
 ///
-/// Every member's card must name the same encoder and the same teacher.
+/// Every member's card must name the same teacher; members may read
+/// different encoders (each encoder then embeds every image once).
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EnsembleFile {
@@ -73,7 +74,7 @@ pub fn student_members(path: &Path) -> Result<Vec<PathBuf>> {
 pub enum StudentPolicy {
     /// One student checkpoint.
     Single(Box<VisionStudent>),
-    /// An ensemble file's members on their shared encoder.
+    /// An ensemble file's members on their encoders.
     Ensemble(Box<StudentEnsemble>),
 }
 
@@ -113,8 +114,12 @@ pub struct LoadedStudent {
     pub student: StudentPolicy,
     /// The student checkpoint or ensemble file.
     pub path: PathBuf,
-    /// The encoder checkpoint its card names.
+    /// The encoder checkpoint its card names (an ensemble's first
+    /// member's).
     pub encoder_path: PathBuf,
+    /// Every encoder the student reads, in the order of the members that
+    /// first name them (one for a checkpoint).
+    pub encoder_paths: Vec<PathBuf>,
     /// Its card (an ensemble's first member's).
     pub card: ModelCard,
     /// The member checkpoints of an ensemble (empty for one checkpoint).
@@ -131,11 +136,17 @@ impl LoadedStudent {
                 self.encoder_path.display()
             )
         } else {
+            let encoders: Vec<String> = self
+                .encoder_paths
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect();
             format!(
-                "ensemble of {} vision students from {} (mean action; encoder {})",
+                "ensemble of {} vision students from {} (mean action; encoder{} {})",
                 self.members.len(),
                 self.path.display(),
-                self.encoder_path.display()
+                if encoders.len() == 1 { "" } else { "s" },
+                encoders.join(", ")
             )
         }
     }
@@ -150,11 +161,30 @@ impl LoadedStudent {
         } else {
             ensemble_exposure(&self.members)
         };
-        match encoder_paste_prob(&self.encoder_path) {
-            Some(p) => format!(
-                "{own}; its encoder trained with rectangles of other views pasted in (p = {p})"
-            ),
-            None => own,
+        let pasted: Vec<String> = self
+            .encoder_paths
+            .iter()
+            .filter_map(|e| encoder_paste_prob(e).map(|p| (e, p)))
+            .map(|(e, p)| {
+                if self.encoder_paths.len() == 1 {
+                    format!("p = {p}")
+                } else {
+                    format!("{}: p = {p}", e.display())
+                }
+            })
+            .collect();
+        if pasted.is_empty() {
+            own
+        } else if self.encoder_paths.len() == 1 {
+            format!(
+                "{own}; its encoder trained with rectangles of other views pasted in ({})",
+                pasted[0]
+            )
+        } else {
+            format!(
+                "{own}; encoders trained with rectangles of other views pasted in ({})",
+                pasted.join(", ")
+            )
         }
     }
 }
@@ -211,30 +241,27 @@ pub fn parent_of(registry: &Registry, path: &Path, field: &str) -> Result<PathBu
 }
 
 /// The vision student at `path` with the encoder its card names; for an
-/// ensemble file ([`EnsembleFile`]), its members on the one encoder they
-/// all name, with their teacher checked to agree too.
+/// ensemble file ([`EnsembleFile`]), its members each on the encoder its
+/// card names (every distinct encoder loaded once), with their teacher
+/// checked to agree.
 pub fn student_from(registry: &Registry, path: &Path) -> Result<LoadedStudent> {
     let members = student_members(path)?;
     let card = ModelCard::read(&members[0])?;
-    let encoder_path = parent_of(registry, path, "encoder")?;
-    let load_encoder = || {
-        Encoder::load(&encoder_path).with_context(|| {
-            format!(
-                "loading {}, the encoder of {}",
-                encoder_path.display(),
-                path.display()
-            )
-        })
+    let load_encoder = |e: &Path| {
+        Encoder::load(e)
+            .with_context(|| format!("loading {}, the encoder of {}", e.display(), path.display()))
     };
     let load_tcn =
         |m: &Path| TcnStudent::load(m).with_context(|| format!("loading {}", m.display()));
     if !is_ensemble(path) {
+        let encoder_path = parent_of(registry, path, "encoder")?;
         return Ok(LoadedStudent {
             student: StudentPolicy::Single(Box::new(VisionStudent::new(
                 load_tcn(path)?,
-                load_encoder()?,
+                load_encoder(&encoder_path)?,
             )?)),
             path: path.to_path_buf(),
+            encoder_paths: vec![encoder_path.clone()],
             encoder_path,
             card,
             members: Vec::new(),
@@ -242,16 +269,30 @@ pub fn student_from(registry: &Registry, path: &Path) -> Result<LoadedStudent> {
     }
     // Distilled from one teacher, or Table I's comparison means nothing.
     parent_of(registry, path, "teacher")?;
-    let tcns = members
+    let mut encoder_paths: Vec<PathBuf> = Vec::new();
+    let mut tcns = Vec::with_capacity(members.len());
+    for m in &members {
+        let e = parent_of(registry, m, "encoder")?;
+        let k = match encoder_paths.iter().position(|p| *p == e) {
+            Some(k) => k,
+            None => {
+                encoder_paths.push(e);
+                encoder_paths.len() - 1
+            }
+        };
+        tcns.push((k, load_tcn(m)?));
+    }
+    let encoders = encoder_paths
         .iter()
-        .map(|m| load_tcn(m))
+        .map(|e| load_encoder(e))
         .collect::<Result<Vec<_>>>()?;
-    let ensemble = StudentEnsemble::new(tcns, load_encoder()?)
+    let ensemble = StudentEnsemble::with_encoders(encoders, tcns)
         .with_context(|| format!("ensemble file {}", path.display()))?;
     Ok(LoadedStudent {
         student: StudentPolicy::Ensemble(Box::new(ensemble)),
         path: path.to_path_buf(),
-        encoder_path,
+        encoder_path: encoder_paths[0].clone(),
+        encoder_paths,
         card,
         members,
     })
@@ -449,15 +490,46 @@ mod tests {
     }
 
     #[test]
-    fn a_bad_ensemble_file_is_an_error_naming_it() {
+    fn members_on_different_encoders_load_each_encoder_once() {
         let r = Registry::shipped().unwrap();
         let unseen = r.weights(r.get("student-circle-unseen").unwrap());
         let seen = registry_seen(&r);
-        // Members on different encoders cannot share one.
-        let p = ensemble_file("mixed", &[&unseen, &seen]);
+        // Same teacher, encoders `encoder` and `encoder-dist`.
+        let p = ensemble_file("two-encoders", &[&unseen, &seen, &unseen]);
+        let s = student_from(&r, &p).unwrap();
+        assert_eq!(
+            s.encoder_paths,
+            vec![r.resolve("encoder"), r.resolve("encoder-dist")]
+        );
+        assert_eq!(s.encoder_path, r.resolve("encoder"));
+        let StudentPolicy::Ensemble(e) = &s.student else {
+            panic!("an ensemble file loads an ensemble");
+        };
+        assert_eq!((e.len(), e.encoders().len()), (3, 2));
+        assert_eq!(
+            (0..3).map(|k| e.member_encoder(k)).collect::<Vec<_>>(),
+            vec![0, 1, 0]
+        );
+        assert!(s.describe().contains("encoders"), "{}", s.describe());
+        // What each member saw is said member by member: one saw the
+        // disturbances, two did not.
+        let x = s.exposure();
+        assert!(
+            x.contains("visual disturbances seen") && x.contains("visual disturbances unseen"),
+            "{x}"
+        );
+    }
+
+    #[test]
+    fn a_bad_ensemble_file_is_an_error_naming_it() {
+        let r = Registry::shipped().unwrap();
+        let unseen = r.weights(r.get("student-circle-unseen").unwrap());
+        let figure8 = r.weights(r.get("student-figure8-unseen").unwrap());
+        // Students of different teachers are no one student.
+        let p = ensemble_file("mixed", &[&unseen, &figure8]);
         let e = format!("{:#}", student_from(&r, &p).err().unwrap());
         assert!(
-            e.contains("mixed.toml") && e.contains("different encoders"),
+            e.contains("mixed.toml") && e.contains("different teachers"),
             "{e}"
         );
         let p = ensemble_file("empty", &[]);
