@@ -528,11 +528,17 @@ impl EncoderRecipe {
 
 /// A student ensemble (`train_student` with this recipe): the member
 /// recipe distilled once per DAgger seed, the members flown together with
-/// their mean action ([`crate::models::EnsembleFile`]).
+/// their mean action ([`crate::models::EnsembleFile`]). Further members
+/// may come from other recipes (`[[also]]`, e.g. students of another
+/// encoder; every member must share the teacher).
 ///
 /// ```toml
 /// member_recipe = "student-splits-unseen.toml"   # relative to this file
 /// seeds = [0, 1, 2]
+///
+/// [[also]]                                        # optional, repeatable
+/// member_recipe = "student-splits-unseen-giou.toml"
+/// seeds = [0]
 /// ```
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -542,6 +548,34 @@ pub struct EnsembleRecipe {
     pub member_recipe: PathBuf,
     /// One member per DAgger seed (the member recipe's `seed` replaced).
     pub seeds: Vec<u64>,
+    /// Members from further recipes, after those of `member_recipe`
+    /// (default: none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub also: Vec<MemberGroup>,
+}
+
+/// Members of an [`EnsembleRecipe`] trained from one student recipe.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MemberGroup {
+    /// The student recipe, relative to the ensemble recipe's file.
+    pub member_recipe: PathBuf,
+    /// One member per DAgger seed.
+    pub seeds: Vec<u64>,
+}
+
+impl MemberGroup {
+    /// The member recipe's file, resolved against `path`, the ensemble
+    /// recipe's own file.
+    pub fn recipe_path(&self, path: &Path) -> PathBuf {
+        if self.member_recipe.is_absolute() {
+            self.member_recipe.clone()
+        } else {
+            path.parent()
+                .unwrap_or(Path::new("."))
+                .join(&self.member_recipe)
+        }
+    }
 }
 
 impl EnsembleRecipe {
@@ -554,8 +588,8 @@ impl EnsembleRecipe {
             .is_some_and(|t| t.contains_key("seeds"))
     }
 
-    /// Reads and checks the ensemble recipe at `path`: at least one seed,
-    /// no seed twice.
+    /// Reads and checks the ensemble recipe at `path`: at least one seed
+    /// per member recipe, no seed twice in one, no member recipe twice.
     pub fn load(path: &Path) -> Result<Self, RecipeError> {
         let text = std::fs::read_to_string(path).map_err(|source| RecipeError::Io {
             path: path.to_path_buf(),
@@ -565,14 +599,30 @@ impl EnsembleRecipe {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-        check(!r.seeds.is_empty(), "seeds", || {
-            "must list at least one seed".into()
-        })?;
-        let mut sorted = r.seeds.clone();
-        sorted.sort_unstable();
-        sorted.dedup();
-        check(sorted.len() == r.seeds.len(), "seeds", || {
-            format!("lists a seed twice: {:?}", r.seeds)
+        let groups = r.groups();
+        for g in &groups {
+            check(!g.seeds.is_empty(), "seeds", || {
+                format!(
+                    "must list at least one seed of {}",
+                    g.member_recipe.display()
+                )
+            })?;
+            let mut sorted = g.seeds.clone();
+            sorted.sort_unstable();
+            sorted.dedup();
+            check(sorted.len() == g.seeds.len(), "seeds", || {
+                format!(
+                    "lists a seed of {} twice: {:?}",
+                    g.member_recipe.display(),
+                    g.seeds
+                )
+            })?;
+        }
+        let mut files: Vec<PathBuf> = groups.iter().map(|g| g.recipe_path(path)).collect();
+        files.sort();
+        files.dedup();
+        check(files.len() == groups.len(), "also", || {
+            "names a member recipe twice (list its seeds once)".into()
         })?;
         Ok(r)
     }
@@ -580,13 +630,18 @@ impl EnsembleRecipe {
     /// The member recipe's file, resolved against `path`, the ensemble
     /// recipe's own file.
     pub fn member_recipe_path(&self, path: &Path) -> PathBuf {
-        if self.member_recipe.is_absolute() {
-            self.member_recipe.clone()
-        } else {
-            path.parent()
-                .unwrap_or(Path::new("."))
-                .join(&self.member_recipe)
-        }
+        self.groups()[0].recipe_path(path)
+    }
+
+    /// Every member recipe with its seeds: `member_recipe` first, then
+    /// `also` in order.
+    pub fn groups(&self) -> Vec<MemberGroup> {
+        let mut out = vec![MemberGroup {
+            member_recipe: self.member_recipe.clone(),
+            seeds: self.seeds.clone(),
+        }];
+        out.extend(self.also.iter().cloned());
+        out
     }
 }
 
@@ -625,6 +680,22 @@ mod tests {
         let r = EnsembleRecipe::load(&ok).unwrap();
         assert_eq!(r.seeds, vec![2, 0]);
         assert_eq!(r.member_recipe_path(&ok), dir.join("m.toml"));
+        assert_eq!(r.groups().len(), 1);
+        // Members of a second recipe come after the first's.
+        let two = write(
+            "two.toml",
+            "member_recipe = \"m.toml\"\nseeds = [0, 1]\n\n[[also]]\nmember_recipe = \"n.toml\"\nseeds = [0]\n",
+        );
+        let g = EnsembleRecipe::load(&two).unwrap().groups();
+        assert_eq!(g.len(), 2);
+        assert_eq!(
+            (g[0].recipe_path(&two), g[0].seeds.clone()),
+            (dir.join("m.toml"), vec![0, 1])
+        );
+        assert_eq!(
+            (g[1].recipe_path(&two), g[1].seeds.clone()),
+            (dir.join("n.toml"), vec![0])
+        );
         for (name, text, what) in [
             (
                 "empty.toml",
@@ -642,6 +713,16 @@ mod tests {
                 "rounds",
             ),
             ("none.toml", "seeds = [1]\n", "member_recipe"),
+            (
+                "again.toml",
+                "member_recipe = \"m.toml\"\nseeds = [0]\n[[also]]\nmember_recipe = \"m.toml\"\nseeds = [1]\n",
+                "twice",
+            ),
+            (
+                "also-empty.toml",
+                "member_recipe = \"m.toml\"\nseeds = [0]\n[[also]]\nmember_recipe = \"n.toml\"\nseeds = []\n",
+                "n.toml",
+            ),
         ] {
             let e = EnsembleRecipe::load(&write(name, text))
                 .unwrap_err()
@@ -673,10 +754,12 @@ mod tests {
             } else if EnsembleRecipe::is_ensemble_file(&p) {
                 // Its member recipe is a student recipe of this directory.
                 let e = EnsembleRecipe::load(&p).unwrap();
-                let m = e.member_recipe_path(&p);
-                assert!(m.is_file(), "{name}: {}", m.display());
-                assert!(!EnsembleRecipe::is_ensemble_file(&m), "{name}");
-                let _: StudentRecipe = load(&m, &StudentOverrides::default()).unwrap();
+                for g in e.groups() {
+                    let m = g.recipe_path(&p);
+                    assert!(m.is_file(), "{name}: {}", m.display());
+                    assert!(!EnsembleRecipe::is_ensemble_file(&m), "{name}");
+                    let _: StudentRecipe = load(&m, &StudentOverrides::default()).unwrap();
+                }
             } else if name.starts_with("student-") {
                 let r: StudentRecipe = load(&p, &StudentOverrides::default()).unwrap();
                 assert_eq!(

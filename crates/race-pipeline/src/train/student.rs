@@ -547,7 +547,11 @@ fn is_member_of(path: &Path, recipe: &StudentRecipe, registry: &Registry) -> Res
     let s = setup(recipe, registry)?;
     Ok(match &card.details {
         CardDetails::Student(d) => {
-            d.dagger == s.dagger && d.student == s.tcn && card.provenance.seed == recipe.seed
+            d.dagger == s.dagger
+                && d.student == s.tcn
+                && card.provenance.seed == recipe.seed
+                && registry.resolve(card.parent("encoder", path)?) == s.encoder_path
+                && registry.resolve(card.parent("teacher", path)?) == s.teacher_path
         }
         _ => false,
     })
@@ -584,42 +588,77 @@ pub fn train_ensemble(
             out.display()
         );
     }
-    let member_file = ens.member_recipe_path(file);
-    let base: StudentRecipe = crate::recipe::load(&member_file, overrides)?;
-    let mut members = Vec::with_capacity(ens.seeds.len());
-    for &seed in &ens.seeds {
-        let recipe = StudentRecipe {
-            seed,
-            ..base.clone()
-        };
-        let path = ensemble_member_path(out, &member_file, base.seed, seed);
-        if path.exists() {
-            if is_member_of(&path, &recipe, registry)? {
-                println!(
-                    "member seed {seed}: {} already trained, kept",
-                    path.display()
-                );
-                members.push(path);
-                continue;
-            }
-            if !force {
-                bail!(
-                    "{} exists but is not the seed-{seed} member of {} (another card): pass --force to retrain it",
-                    path.display(),
-                    file.display()
-                );
-            }
+    let groups = ens.groups();
+    // Every member is distilled from the same teacher, checked before any
+    // training.
+    let mut bases = Vec::with_capacity(groups.len());
+    for g in &groups {
+        let member_file = g.recipe_path(file);
+        let base: StudentRecipe = crate::recipe::load(&member_file, overrides)?;
+        let teacher = setup(&base, registry)?.teacher_path;
+        if let Some((first, t)) = bases
+            .first()
+            .map(|(f, _, t): &(PathBuf, _, PathBuf)| (f, t))
+            && *t != teacher
+        {
+            bail!(
+                "{}: its member recipes name different teachers: {} names {}, {} names {}",
+                file.display(),
+                first.display(),
+                t.display(),
+                member_file.display(),
+                teacher.display()
+            );
         }
-        println!("member seed {seed} -> {}", path.display());
-        let rounds = rounds_dir.map(|d| d.join(format!("s{seed}")));
-        train(
-            &recipe,
-            registry,
-            &path,
-            &super::log_path(&path),
-            rounds.as_deref(),
-        )?;
-        members.push(path);
+        bases.push((member_file, base, teacher));
+    }
+    let mut members = Vec::new();
+    for (g, (member_file, base, _)) in groups.iter().zip(&bases) {
+        let stem = member_file
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        for &seed in &g.seeds {
+            let recipe = StudentRecipe {
+                seed,
+                ..base.clone()
+            };
+            let path = ensemble_member_path(out, member_file, base.seed, seed);
+            if path.exists() {
+                if is_member_of(&path, &recipe, registry)? {
+                    println!(
+                        "member {stem} seed {seed}: {} already trained, kept",
+                        path.display()
+                    );
+                    members.push(path);
+                    continue;
+                }
+                if !force {
+                    bail!(
+                        "{} exists but is not the seed-{seed} member of {} from {} (another card): pass --force to retrain it",
+                        path.display(),
+                        file.display(),
+                        member_file.display()
+                    );
+                }
+            }
+            println!("member {stem} seed {seed} -> {}", path.display());
+            let rounds = rounds_dir.map(|d| {
+                if groups.len() == 1 {
+                    d.join(format!("s{seed}"))
+                } else {
+                    d.join(format!("{stem}-s{seed}"))
+                }
+            });
+            train(
+                &recipe,
+                registry,
+                &path,
+                &super::log_path(&path),
+                rounds.as_deref(),
+            )?;
+            members.push(path);
+        }
     }
     write_ensemble_file(out, file, &members)?;
     Ok(members)
@@ -698,6 +737,22 @@ mod tests {
         };
         let e = train_ensemble(&file, &seeded, &r, &out, None, false).unwrap_err();
         assert!(format!("{e:#}").contains("--seed"), "{e:#}");
+        // Members of another teacher's recipe are refused before training.
+        let mixed = dir.join("mixed-recipe.toml");
+        std::fs::write(
+            &mixed,
+            format!(
+                "member_recipe = {:?}\nseeds = [0]\n[[also]]\nmember_recipe = {:?}\nseeds = [0]\n",
+                member.display().to_string(),
+                recipes
+                    .join("student-circle-unseen.toml")
+                    .display()
+                    .to_string()
+            ),
+        )
+        .unwrap();
+        let e = train_ensemble(&mixed, &none, &r, &out, None, false).unwrap_err();
+        assert!(format!("{e:#}").contains("different teachers"), "{e:#}");
         let e = train_ensemble(&file, &none, &r, &dir.join("ens.safetensors"), None, false)
             .unwrap_err();
         assert!(format!("{e:#}").contains(".toml"), "{e:#}");
@@ -781,28 +836,26 @@ mod tests {
             {
                 ensembles += 1;
                 let ens = EnsembleRecipe::load(&file).unwrap();
-                let member_file = ens.member_recipe_path(&file);
-                let base: StudentRecipe = load(&member_file, &StudentOverrides::default()).unwrap();
-                let listed = crate::models::student_members(&r.weights(e)).unwrap();
-                let expected: Vec<PathBuf> = ens
-                    .seeds
-                    .iter()
-                    .map(|&seed| ensemble_member_path(&r.weights(e), &member_file, base.seed, seed))
-                    .collect();
-                assert_eq!(listed, expected, "{}: members", e.name);
-                ens.seeds
-                    .iter()
-                    .zip(listed)
-                    .map(|(&seed, p)| {
-                        (
+                let mut expected = Vec::new();
+                for g in ens.groups() {
+                    let member_file = g.recipe_path(&file);
+                    let base: StudentRecipe =
+                        load(&member_file, &StudentOverrides::default()).unwrap();
+                    for &seed in &g.seeds {
+                        let p = ensemble_member_path(&r.weights(e), &member_file, base.seed, seed);
+                        expected.push((
                             StudentRecipe {
                                 seed,
                                 ..base.clone()
                             },
                             p,
-                        )
-                    })
-                    .collect()
+                        ));
+                    }
+                }
+                let listed = crate::models::student_members(&r.weights(e)).unwrap();
+                let paths: Vec<PathBuf> = expected.iter().map(|(_, p)| p.clone()).collect();
+                assert_eq!(listed, paths, "{}: members", e.name);
+                expected
             } else {
                 vec![(
                     load(&file, &StudentOverrides::default()).unwrap(),
