@@ -2,16 +2,18 @@
 //! batch of envs, with the time of each stage.
 //!
 //! `cargo run --release --example vision_throughput [-- --envs 64] [--steps 200]
-//! [--encoder NAME|PATH | --width W] [--members K]`
+//! [--encoder NAME|PATH[,NAME|PATH…] | --width W] [--members K]`
 //!
 //! Uses the shipped encoder (`models/encoder.safetensors`; a fresh one if
 //! absent), or the one `--encoder` names, or a fresh encoder of `--width`
 //! times the default channels (speed does not depend on the weights), and a
 //! default-size TCN student (untrained, for the same reason), on `circle`,
 //! and prints env steps per second and the encoder's images per second in
-//! the loop; `--members K` times an ensemble of K such students on the one
-//! encoder (`policy_tcn::StudentEnsemble`) instead. Run it on an otherwise
-//! idle machine.
+//! the loop; `--members K` times an ensemble of K such students
+//! (`policy_tcn::StudentEnsemble`) instead, and several comma-separated
+//! `--encoder`s an ensemble whose members read them in turn (member k the
+//! encoder k mod E; every encoder embeds each image once). Run it on an
+//! otherwise idle machine.
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
@@ -35,14 +37,15 @@ struct Cli {
     #[arg(long, default_value_t = 200)]
     steps: usize,
     /// Encoder to time: a registered name or a checkpoint path (default:
-    /// the shipped `encoder`).
-    #[arg(long, conflicts_with = "width")]
-    encoder: Option<String>,
+    /// the shipped `encoder`); several, comma-separated, for an ensemble
+    /// on several encoders.
+    #[arg(long, conflicts_with = "width", value_delimiter = ',')]
+    encoder: Vec<String>,
     /// Time a fresh encoder with this multiple of the default channels
     /// instead (as a recipe's `width`).
     #[arg(long)]
     width: Option<f64>,
-    /// Time an ensemble of this many students, all on the one encoder.
+    /// Time an ensemble of this many students (at least one per encoder).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     members: u64,
 }
@@ -87,34 +90,61 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     let (n, steps) = (cli.envs, cli.steps);
     let registry = race_pipeline::registry::Registry::shipped()?;
-    let encoder = match (&cli.encoder, cli.width) {
+    let encoders: Vec<Encoder> = match (cli.encoder.as_slice(), cli.width) {
         (_, Some(w)) => {
             anyhow::ensure!(
                 w.is_finite() && w > 0.0,
                 "--width must be a positive number, got {w}"
             );
-            Encoder::new(EncoderConfig::default().scaled(w), 0)?
+            vec![Encoder::new(EncoderConfig::default().scaled(w), 0)?]
         }
-        (Some(name), None) => Encoder::load(registry.resolve(name))?,
         // The shipped encoder (a fresh one of the same shape if absent).
-        (None, None) => Encoder::load(registry.resolve("encoder"))
-            .or_else(|_| Encoder::new(EncoderConfig::default(), 0))?,
+        ([], None) => vec![
+            Encoder::load(registry.resolve("encoder"))
+                .or_else(|_| Encoder::new(EncoderConfig::default(), 0))?,
+        ],
+        (names, None) => names
+            .iter()
+            .map(|name| Encoder::load(registry.resolve(name)))
+            .collect::<byol_encoder::Result<Vec<_>>>()?,
     };
-    let enc_cfg = encoder.config().clone();
-    let cfg = TcnConfig {
-        embedding_dim: encoder.config().embedding_dim(),
-        ..Default::default()
+    let n_enc = encoders.len() as u64;
+    anyhow::ensure!(
+        cli.members >= n_enc,
+        "--members {} is fewer than the {n_enc} encoders: every encoder needs a member",
+        cli.members
+    );
+    let shapes: Vec<String> = encoders
+        .iter()
+        .map(|e| {
+            let c = e.config();
+            format!(
+                "backbone {:?}, neck {}",
+                c.backbone_channels, c.neck_channels
+            )
+        })
+        .collect();
+    let tcn_for = |e: &Encoder, seed: u64| {
+        let cfg = TcnConfig {
+            embedding_dim: e.config().embedding_dim(),
+            ..Default::default()
+        };
+        TcnStudent::new(cfg, seed)
     };
     let mut student = if cli.members == 1 {
+        let encoder = encoders.into_iter().next().expect("one encoder");
         Timed::One(Box::new(VisionStudent::new(
-            TcnStudent::new(cfg, 0)?,
+            tcn_for(&encoder, 0)?,
             encoder,
         )?))
     } else {
         let members = (0..cli.members)
-            .map(|k| TcnStudent::new(cfg.clone(), k))
+            .map(|k| {
+                let e = (k % n_enc) as usize;
+                Ok((e, tcn_for(&encoders[e], k)?))
+            })
             .collect::<policy_tcn::Result<Vec<_>>>()?;
-        Timed::Many(Box::new(StudentEnsemble::new(members, encoder)?))
+        Timed::Many(Box::new(StudentEnsemble::with_encoders(encoders, members)?))
     };
     let mut env_cfg = EnvConfig::for_track(Track::circle());
     env_cfg.init.along_track_prob = 1.0;
@@ -161,10 +191,15 @@ fn main() -> Result<()> {
         (n * steps) as f64 / total.as_secs_f64()
     );
     println!(
-        "encoder (backbone {:?}, neck {}): {:.0} images/s in the loop (encode stage incl. the TCN's per-frame features)",
-        enc_cfg.backbone_channels,
-        enc_cfg.neck_channels,
-        (n * steps) as f64 / t[1].as_secs_f64()
+        "encoder{} ({}): {:.0} images/s in the loop (encode stage incl. the TCN's per-frame features{})",
+        if shapes.len() == 1 { "" } else { "s" },
+        shapes.join("; "),
+        (n * steps) as f64 / t[1].as_secs_f64(),
+        if shapes.len() == 1 {
+            ""
+        } else {
+            "; every encoder embeds each image"
+        }
     );
     println!(
         "per batch step: render {:.2} ms, encode {:.2} ms, TCN {:.2} ms, physics + rewards {:.2} ms (wall {:.1} s)",
