@@ -217,8 +217,9 @@ fn shown(path: &std::path::Path, registry: &Registry) -> String {
         .to_string()
 }
 
-/// The distractor seed of placement `k` of a run seeded `seed`.
-fn placement_seed(seed: u64, k: u64) -> u64 {
+/// The distractor seed of placement `k` of the tables seeded `seed`
+/// (`reproduce --seed`).
+pub fn placement_seed(seed: u64, k: u64) -> u64 {
     HELD_OUT_PLACEMENTS + seed + k
 }
 
