@@ -558,8 +558,11 @@ fn is_member_of(path: &Path, recipe: &StudentRecipe, registry: &Registry) -> Res
 }
 
 /// Trains the ensemble of the recipe file `file` ([`EnsembleRecipe`]):
-/// one member per seed from the member recipe (with `overrides`, its seed
-/// replaced), each with its card at [`ensemble_member_path`], then the
+/// one member per seed of each member recipe (`member_recipe`, then those
+/// of `[[also]]`; with `overrides`, the seed replaced), each with its card
+/// at [`ensemble_member_path`] — member recipes that name different
+/// teachers, or share a file name (their members' names would collide),
+/// are an error before any training — then the
 /// ensemble file `out` (`.toml`, [`crate::models::EnsembleFile`]) listing
 /// them, written as one unit. A member whose checkpoint already exists
 /// with the card of that seed and those settings is kept, not retrained
@@ -608,6 +611,19 @@ pub fn train_ensemble(
                 t.display(),
                 member_file.display(),
                 teacher.display()
+            );
+        }
+        if bases
+            .iter()
+            .any(|(f, _, _): &(PathBuf, _, _)| f.file_stem() == member_file.file_stem())
+        {
+            bail!(
+                "{}: two member recipes are named {}: their members would share names",
+                file.display(),
+                member_file
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default()
             );
         }
         bases.push((member_file, base, teacher));
@@ -753,6 +769,21 @@ mod tests {
         .unwrap();
         let e = train_ensemble(&mixed, &none, &r, &out, None, false).unwrap_err();
         assert!(format!("{e:#}").contains("different teachers"), "{e:#}");
+        // Two member recipes of one file name would give members one name.
+        let twin = dir.join("twin");
+        std::fs::create_dir_all(&twin).unwrap();
+        std::fs::copy(&member, twin.join("student-splits-unseen.toml")).unwrap();
+        let twins = dir.join("twins-recipe.toml");
+        std::fs::write(
+            &twins,
+            format!(
+                "member_recipe = {:?}\nseeds = [0]\n[[also]]\nmember_recipe = \"twin/student-splits-unseen.toml\"\nseeds = [1]\n",
+                member.display().to_string()
+            ),
+        )
+        .unwrap();
+        let e = train_ensemble(&twins, &none, &r, &out, None, false).unwrap_err();
+        assert!(format!("{e:#}").contains("share names"), "{e:#}");
         let e = train_ensemble(&file, &none, &r, &dir.join("ens.safetensors"), None, false)
             .unwrap_err();
         assert!(format!("{e:#}").contains(".toml"), "{e:#}");
