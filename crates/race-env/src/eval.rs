@@ -283,11 +283,11 @@ pub fn evaluate(policy: &mut dyn Policy, cfg: &EvalConfig) -> Result<EvalReport>
         } else {
             None
         };
-        run_protocol(policy, cfg, renderer.as_mut())
+        run_protocol(policy, cfg, renderer.as_mut(), None)
     }
     #[cfg(not(feature = "render"))]
     {
-        run_protocol(policy, cfg, None)
+        run_protocol(policy, cfg, None, None)
     }
 }
 
@@ -299,7 +299,33 @@ pub fn evaluate_with_renderer(
     cfg: &EvalConfig,
     renderer: Option<&mut gate_render::Renderer>,
 ) -> Result<EvalReport> {
-    run_protocol(policy, cfg, renderer)
+    run_protocol(policy, cfg, renderer, None)
+}
+
+/// [`evaluate_with_renderer`] in a given `scene` instead of the one
+/// `cfg`'s track and distractor config place (e.g. a placement with some
+/// of its distractors taken out): same env, seeds, start jitter, noise and
+/// image settings. The report's `disturbances` still describe `cfg`. The
+/// scene's gates must be the track's — the env flies through those — and
+/// a scene with other gates is an error.
+#[cfg(feature = "render")]
+pub fn evaluate_in_scene(
+    policy: &mut dyn Policy,
+    cfg: &EvalConfig,
+    renderer: &mut gate_render::Renderer,
+    scene: &gate_render::Scene,
+) -> Result<EvalReport> {
+    if scene.gates != cfg.env.track.scene().gates {
+        return Err(RaceError::InvalidConfig {
+            field: "scene.gates".into(),
+            reason: format!(
+                "the scene's {} gates are not track `{}`'s: the policy would see gates the env does not fly through",
+                scene.gates.len(),
+                cfg.env.track.name
+            ),
+        });
+    }
+    run_protocol(policy, cfg, Some(renderer), Some(scene))
 }
 
 /// One closed-loop control step of a policy in a vectorised env, shared by
@@ -392,6 +418,7 @@ fn run_protocol(
     policy: &mut dyn Policy,
     cfg: &EvalConfig,
     mut renderer: Option<&mut ImageRenderer>,
+    scene: Option<&gate_render::Scene>,
 ) -> Result<EvalReport> {
     if cfg.episodes == 0 {
         return Err(RaceError::InvalidConfig {
@@ -424,7 +451,10 @@ fn run_protocol(
                 ),
             });
         }
-        r.set_scene(&cfg.env.track.scene().with_distractors(&cfg.distractors))?;
+        match scene {
+            Some(s) => r.set_scene(s)?,
+            None => r.set_scene(&cfg.env.track.scene().with_distractors(&cfg.distractors))?,
+        }
     }
     for i in 0..n {
         policy.reset(i);

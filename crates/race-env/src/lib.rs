@@ -20,11 +20,11 @@ pub use env::{
     STUDENT_STATE_DIM, StepBuffers, TEACHER_LAYOUT, TEACHER_OBS_DIM, student_slice, teacher_slice,
 };
 pub use error::{RaceError, Result};
-#[cfg(feature = "render")]
-pub use eval::evaluate_with_renderer;
 pub use eval::{
     ClosedLoop, DisturbanceReport, EvalConfig, EvalReport, Failure, evaluate, wilson_interval,
 };
+#[cfg(feature = "render")]
+pub use eval::{evaluate_in_scene, evaluate_with_renderer};
 pub use learn_core::{self, BoxSpace, VecEnv};
 pub use policy::{Policy, PolicyInput, Privileged};
 pub use track::{DRONE_RADIUS_M, Gate, StartPose, Track, WorldBox};

@@ -75,6 +75,18 @@ pub fn check_checkpoint_out(path: &std::path::Path, force: bool) -> Result<()> {
     Ok(())
 }
 
+/// A progress bar over `len` items of `what` (elapsed time, count, ETA),
+/// drawn on standard error and hidden when that is not a terminal.
+pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    if let Ok(style) = indicatif::ProgressStyle::with_template(&format!(
+        "[{{elapsed_precise}}] {{bar:30}} {{pos}}/{{len}} {what} (ETA {{eta}})"
+    )) {
+        bar.set_style(style);
+    }
+    bar
+}
+
 #[cfg(test)]
 mod tests {
     use super::check_checkpoint_out;

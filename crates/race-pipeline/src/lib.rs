@@ -14,7 +14,8 @@
 //!   [`encoder_report`], [`probe`]: the encoder and student analyses;
 //!   [`occlusion`]: how the tables' distractor placements cover the gates;
 //!   [`sensitivity`]: how far a disturbance moves the student's action,
-//!   step by step along its clean flight;
+//!   step by step along its clean flight; [`attribution`]: which of a
+//!   placement's distractors move it;
 //!   [`compare`]: two arms of students (one per seed) compared on their
 //!   tables, with a permutation test;
 //! - [`race`], [`models`], [`flight`], [`plot`], [`optimal`]: loading and
@@ -25,6 +26,7 @@
 //! evaluation), `byol-encoder` (image encoder), `policy-tcn` (networks),
 //! `ppo`, `race-planner` (time-optimal laps).
 
+pub mod attribution;
 pub mod card;
 pub mod cli;
 pub mod compare;

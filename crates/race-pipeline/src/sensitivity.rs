@@ -14,7 +14,7 @@
 //! disturbed flight itself mixing in.
 
 use anyhow::{Result, bail};
-use gate_render::{ImageBatch, Renderer};
+use gate_render::{ImageBatch, RenderSettings, Renderer, Scene};
 use race_env::{
     ACTION_DIM, EvalConfig, Policy, PolicyInput, RaceVecEnv, STUDENT_STATE_DIM, TEACHER_OBS_DIM,
 };
@@ -69,11 +69,51 @@ pub fn along_clean_flight(
     disturbed_renderer: &mut Renderer,
     max_steps: usize,
 ) -> Result<Vec<SensitivityEpisode>> {
+    disturbed.distractors.validate()?;
+    let scene = eval
+        .env
+        .track
+        .scene()
+        .with_distractors(&disturbed.distractors);
+    along_clean_flight_in_scene(
+        student,
+        shadow,
+        teacher,
+        eval,
+        &disturbed.render,
+        &scene,
+        clean_renderer,
+        disturbed_renderer,
+        max_steps,
+    )
+}
+
+/// [`along_clean_flight`] with the shadow's images rendered with
+/// `disturbed_render` in `disturbed_scene` (e.g. a placement with some of
+/// its distractors taken out) instead of a distractor config's placement.
+#[allow(clippy::too_many_arguments)]
+pub fn along_clean_flight_in_scene(
+    student: &mut dyn Policy,
+    shadow: &mut dyn Policy,
+    teacher: &mut dyn Policy,
+    eval: &EvalConfig,
+    disturbed_render: &RenderSettings,
+    disturbed_scene: &Scene,
+    clean_renderer: &mut Renderer,
+    disturbed_renderer: &mut Renderer,
+    max_steps: usize,
+) -> Result<Vec<SensitivityEpisode>> {
     if !student.needs_images() || !shadow.needs_images() {
         bail!("the student and its shadow must be vision policies");
     }
-    disturbed.distractors.validate()?;
-    disturbed.render.validate()?;
+    disturbed_render.validate()?;
+    if disturbed_scene.gates != eval.env.track.scene().gates {
+        bail!(
+            "the disturbed scene's {} gates are not track `{}`'s",
+            disturbed_scene.gates.len(),
+            eval.env.track.name
+        );
+    }
     let n = eval.episodes;
     if n == 0 {
         bail!("need at least one episode");
@@ -83,7 +123,7 @@ pub fn along_clean_flight(
     cfg.init.after_gate_prob = 0.0;
     let mut env = RaceVecEnv::new(cfg.clone(), n, eval.seed)?;
     clean_renderer.set_scene(&cfg.track.scene())?;
-    disturbed_renderer.set_scene(&cfg.track.scene().with_distractors(&disturbed.distractors))?;
+    disturbed_renderer.set_scene(disturbed_scene)?;
     for i in 0..n {
         student.reset(i);
         shadow.reset(i);
@@ -109,7 +149,7 @@ pub fn along_clean_flight(
         let privileged = env.privileged();
         let poses = env.body_poses();
         clean_renderer.render_into(&poses, &eval.render, &mut clean_img)?;
-        disturbed_renderer.render_into(&poses, &disturbed.render, &mut dist_img)?;
+        disturbed_renderer.render_into(&poses, disturbed_render, &mut dist_img)?;
         let input = |images| PolicyInput {
             n,
             teacher_obs: &teacher_obs,
