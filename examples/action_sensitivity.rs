@@ -20,11 +20,11 @@ static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Parser;
 use gate_render::{DistractorConfig, Renderer, RendererConfig};
 use race_env::{DisturbanceReport, EvalConfig, Track};
-use race_pipeline::models::{shipped_student_path, student_from, teacher_model_of};
+use race_pipeline::models::{student_from, student_path_or_shipped, teacher_model_of};
 use race_pipeline::plot::{Panel, Series, line_panels};
 use race_pipeline::registry::Registry;
 use race_pipeline::sensitivity::{SensitivityEpisode, along_clean_flight, binned_mean};
@@ -90,11 +90,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     let registry = Registry::shipped()?;
     let track = Track::load(&cli.track)?;
-    let spath = match &cli.weights {
-        Some(p) => p.clone(),
-        None => shipped_student_path(&registry, &track.name)
-            .with_context(|| format!("no student shipped for `{}`", track.name))?,
-    };
+    let spath = student_path_or_shipped(&registry, cli.weights.as_deref(), &track.name)?;
     let mut eval = EvalConfig::for_track(track.clone());
     eval.episodes = cli.episodes;
     eval.seed = cli.seed + cli.placement * cli.episodes as u64;

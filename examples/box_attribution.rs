@@ -28,7 +28,7 @@ static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Parser;
 use gate_render::{DistractorConfig, ImageBatch, RenderSettings, Renderer, RendererConfig};
 use race_env::{EvalConfig, RaceVecEnv, Track};
@@ -36,7 +36,9 @@ use race_pipeline::attribution::{
     Attribution, DistractorEffect, PooledRemoval, RemovalFlight, RemovalRule, attribute, pool,
     removal_flights, with_distractors_at,
 };
-use race_pipeline::models::{LoadedStudent, shipped_student_path, student_from, teacher_model_of};
+use race_pipeline::models::{
+    LoadedStudent, student_from, student_path_or_shipped, teacher_model_of,
+};
 use race_pipeline::plot::{Panel, Series, scatter_grid};
 use race_pipeline::registry::Registry;
 use serde::Serialize;
@@ -261,20 +263,9 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     let registry = Registry::shipped()?;
     let track = Track::load(&cli.track)?;
-    let spath = match &cli.weights {
-        Some(p) => p.clone(),
-        None => shipped_student_path(&registry, &track.name)
-            .with_context(|| format!("no student shipped for `{}`", track.name))?,
-    };
-    let (blue, objects) = match cli.random_objects {
-        Some(n) => (0, n),
-        None => (cli.blue_boxes, 0),
-    };
-    let cell = if objects > 0 {
-        format!("{objects} random objects")
-    } else {
-        format!("{blue} blue boxes")
-    };
+    let spath = student_path_or_shipped(&registry, cli.weights.as_deref(), &track.name)?;
+    let (blue, objects, cell) =
+        race_pipeline::cli::distractor_cell(cli.blue_boxes, cli.random_objects);
     let env = race_env::EnvConfig::for_track(track.clone());
     let camera = env.camera;
     let setup = Setup {

@@ -78,15 +78,8 @@ fn main() -> Result<()> {
     let mut obs = vec![0.0; env.obs_dim()];
     env.reset(&mut obs)?;
     let pose = env.body_poses();
-    let (blue, objects) = match cli.random_objects {
-        Some(n) => (0, n),
-        None => (cli.blue_boxes, 0),
-    };
-    let cell = if objects > 0 {
-        format!("{objects} random objects")
-    } else {
-        format!("{blue} blue boxes")
-    };
+    let (blue, objects, cell) =
+        race_pipeline::cli::distractor_cell(cli.blue_boxes, cli.random_objects);
     let scene = track.scene();
     let mut renderer = Renderer::new(RendererConfig {
         camera,

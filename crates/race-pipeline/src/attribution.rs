@@ -382,21 +382,10 @@ pub fn pool(placements: &[Vec<RemovalFlight>]) -> Vec<PooledRemoval> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sensitivity::tests::student;
     use gate_render::{DistractorConfig, RendererConfig};
-    use policy_tcn::{MlpActorCritic, MlpConfig, TcnConfig, TcnStudent, VisionStudent};
+    use policy_tcn::{MlpActorCritic, MlpConfig};
     use race_env::{RaceVecEnv, Track};
-
-    fn student() -> VisionStudent {
-        let encoder =
-            byol_encoder::Encoder::new(byol_encoder::EncoderConfig::default(), 0).unwrap();
-        let cfg = TcnConfig {
-            embedding_dim: encoder.config().embedding_dim(),
-            channels: 8,
-            history: 4,
-            ..Default::default()
-        };
-        VisionStudent::new(TcnStudent::new(cfg, 0).unwrap(), encoder).unwrap()
-    }
 
     #[test]
     fn keeping_and_taking_out_distractors() {

@@ -75,6 +75,17 @@ pub fn check_checkpoint_out(path: &std::path::Path, force: bool) -> Result<()> {
     Ok(())
 }
 
+/// A Table II distractor cell from the examples' `--blue-boxes N` /
+/// `--random-objects M` flags (random objects, when given, replace the
+/// blue boxes): `(blue boxes, random objects, label)`, the label as the
+/// tables name the cell (`60 blue boxes`).
+pub fn distractor_cell(blue_boxes: usize, random_objects: Option<usize>) -> (usize, usize, String) {
+    match random_objects {
+        Some(n) => (0, n, format!("{n} random objects")),
+        None => (blue_boxes, 0, format!("{blue_boxes} blue boxes")),
+    }
+}
+
 /// A progress bar over `len` items of `what` (elapsed time, count, ETA),
 /// drawn on standard error and hidden when that is not a terminal.
 pub fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {

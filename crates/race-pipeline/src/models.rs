@@ -206,6 +206,20 @@ pub fn shipped_student_path(registry: &Registry, track: &str) -> Option<PathBuf>
     registry.student_for(track).map(|e| registry.weights(e))
 }
 
+/// `weights` if given, else the shipped student of `track`; no student
+/// shipped for it is an error naming the track.
+pub fn student_path_or_shipped(
+    registry: &Registry,
+    weights: Option<&std::path::Path>,
+    track: &str,
+) -> Result<PathBuf> {
+    match weights {
+        Some(p) => Ok(p.to_path_buf()),
+        None => shipped_student_path(registry, track)
+            .with_context(|| format!("no student shipped for `{track}`")),
+    }
+}
+
 /// The weights of the shipped teacher of `track`, if one is registered.
 pub fn shipped_teacher_path(registry: &Registry, track: &str) -> Option<PathBuf> {
     registry.teacher_for(track).map(|e| registry.weights(e))

@@ -212,13 +212,14 @@ pub fn binned_mean(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use gate_render::RendererConfig;
     use policy_tcn::{MlpActorCritic, MlpConfig, TcnConfig, TcnStudent, VisionStudent};
     use race_env::Track;
 
-    fn student() -> VisionStudent {
+    /// A tiny untrained vision student (a seeded encoder and TCN).
+    pub(crate) fn student() -> VisionStudent {
         let encoder =
             byol_encoder::Encoder::new(byol_encoder::EncoderConfig::default(), 0).unwrap();
         let cfg = TcnConfig {
