@@ -55,6 +55,9 @@ pub struct Provenance {
 /// The recipe a run was started with, by kind.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+// One per model card, read once: the student's larger variant costs
+// nothing worth a box and the indirection it would add at every match.
+#[allow(clippy::large_enum_variant)]
 pub enum CardRecipe {
     /// A teacher's.
     Teacher(TeacherRecipe),

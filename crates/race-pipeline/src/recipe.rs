@@ -378,6 +378,8 @@ recipe! {
         embedding_mix: f64,
         /// Largest weight of the other env's embedding in a mixed period (default 0.5).
         embedding_mix_weight: f64,
+        /// Smallest cutout side in px (default 4, `byol_encoder::AugmentConfig`'s).
+        min_cutout_px: usize,
     }
 }
 
@@ -427,6 +429,14 @@ impl Recipe for StudentRecipe {
             "max_patch_px",
             || "must be at least 8 (the smallest patch side)".into(),
         )?;
+        if let Some(px) = self.min_cutout_px {
+            check(px >= 1 && px <= self.max_cutout_px, "min_cutout_px", || {
+                format!(
+                    "must be in 1..=max_cutout_px ({}), got {px}",
+                    self.max_cutout_px
+                )
+            })?;
+        }
         if let Some(h) = self.hue_probe {
             check(
                 h.is_finite() && (-1.0..=1.0).contains(&h),
@@ -842,6 +852,22 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("`min_blue_boxes`") && e.contains("got 0"), "{e}");
+        // Cutouts whose smallest side is 0 or exceeds their largest (20 px).
+        for (px, ok) in [(0, false), (2, true), (20, true), (21, false)] {
+            let t = format!("{student}min_cutout_px = {px}\n");
+            let r = from_str::<StudentRecipe, _>(&t, &StudentOverrides::default());
+            match (ok, r) {
+                (true, Ok(r)) => assert_eq!(r.min_cutout_px, Some(px)),
+                (false, Err(e)) => {
+                    let e = e.to_string();
+                    assert!(
+                        e.contains("`min_cutout_px`") && e.contains(&format!("got {px}")),
+                        "{e}"
+                    );
+                }
+                (ok, r) => panic!("min_cutout_px = {px}: expected ok = {ok}, got {r:?}"),
+            }
+        }
         let e =
             load::<TeacherRecipe, _>(Path::new("/nonexistent.toml"), &TeacherOverrides::default())
                 .unwrap_err();

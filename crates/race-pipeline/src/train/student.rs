@@ -146,6 +146,9 @@ pub fn setup(recipe: &StudentRecipe, registry: &Registry) -> Result<StudentSetup
             cutout_prob: recipe.cutout_prob,
             max_cutouts: recipe.max_cutouts,
             max_cutout_px: recipe.max_cutout_px,
+            min_cutout_px: recipe
+                .min_cutout_px
+                .unwrap_or(byol_encoder::AugmentConfig::default().min_cutout_px),
             ..Default::default()
         },
         cutout_period_steps: recipe.cutout_period,
