@@ -21,7 +21,12 @@
 //! the start view (clean, whole placement, top 3 and top 10 by drop taken
 //! out); for the cell, the pooled removal flights as `.json` and `.md`
 //! and a scatter PNG of every distractor's effect against where it sits
-//! in the image. About a minute per placement.
+//! in the image. Beside the action's attribution, the encoder's at the
+//! start view (`race_pipeline::attribution::embedding_effects`): per
+//! distractor, how much closer the embedding comes to the clean view's
+//! without it and which detections (score ≥ `--min-score`) it alone
+//! accounts for; per placement and pooled, how well the two rankings
+//! agree. About a minute per placement.
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
@@ -33,12 +38,13 @@ use clap::Parser;
 use gate_render::{DistractorConfig, ImageBatch, RenderSettings, Renderer, RendererConfig};
 use race_env::{EvalConfig, RaceVecEnv, Track};
 use race_pipeline::attribution::{
-    Attribution, DistractorEffect, PooledRemoval, RemovalFlight, RemovalRule, attribute, pool,
-    removal_flights, with_distractors_at,
+    Attribution, DistractorEffect, EmbeddingAttribution, PooledRemoval, RemovalFlight, RemovalRule,
+    attribute, embedding_effects, pool, removal_flights, with_distractors_at,
 };
 use race_pipeline::models::{
     LoadedStudent, student_from, student_path_or_shipped, teacher_model_of,
 };
+use race_pipeline::occlusion::spearman;
 use race_pipeline::plot::{Panel, Series, scatter_grid};
 use race_pipeline::registry::Registry;
 use serde::Serialize;
@@ -84,6 +90,9 @@ struct Cli {
     /// Random draws of the control per count.
     #[arg(long, default_value_t = 3)]
     random_draws: usize,
+    /// Score from which the encoder's detections count.
+    #[arg(long, default_value_t = 0.5)]
+    min_score: f32,
     /// Output directory.
     #[arg(long, default_value = "results")]
     out_dir: PathBuf,
@@ -98,7 +107,69 @@ struct PlacementOutput {
     /// Successes of the removal flights' episodes without any distractor.
     clean_successes: usize,
     attribution: Attribution,
+    /// The encoder's side at the start view.
+    embedding: EmbeddingAttribution,
+    /// The encoder against the action, over the distractors in view.
+    agreement: Agreement,
     flights: Vec<RemovalFlight>,
+}
+
+/// How the encoder's attribution agrees with the action's, over the
+/// distractors in the start view.
+#[derive(Clone, Debug, Serialize)]
+struct Agreement {
+    /// Distractors in view.
+    in_view: usize,
+    /// Rank correlation of the two drops (`None` if undefined).
+    spearman_drops: Option<f64>,
+    /// Of the action's top 3 by drop, how many are among the encoder's top 3.
+    top3_shared: usize,
+    /// The encoder's rank (0 = largest drop, among those in view) of each
+    /// of the action's top 3.
+    top3_embedding_ranks: Vec<usize>,
+    /// Of the action's top 3, how many alone add a detection.
+    top3_adding_detections: usize,
+    /// Of all in view, how many alone add a detection.
+    in_view_adding_detections: usize,
+}
+
+fn agreement(a: &Attribution, e: &EmbeddingAttribution) -> Agreement {
+    let in_view: Vec<usize> = (0..a.effects.len())
+        .filter(|&j| a.effects[j].image_share > 0.0)
+        .collect();
+    let action_drop = |j: usize| a.effects[j].drop_without(a.all) as f64;
+    let emb_drop = |j: usize| e.effects[j].drop as f64;
+    let rank_by = |key: &dyn Fn(usize) -> f64| {
+        let mut v = in_view.clone();
+        v.sort_by(|&x, &y| key(y).total_cmp(&key(x)));
+        v
+    };
+    let by_action = rank_by(&action_drop);
+    let by_emb = rank_by(&emb_drop);
+    let top3: Vec<usize> = by_action.iter().take(3).copied().collect();
+    Agreement {
+        in_view: in_view.len(),
+        spearman_drops: spearman(
+            &in_view.iter().map(|&j| action_drop(j)).collect::<Vec<_>>(),
+            &in_view.iter().map(|&j| emb_drop(j)).collect::<Vec<_>>(),
+        ),
+        top3_shared: top3
+            .iter()
+            .filter(|j| by_emb[..3.min(by_emb.len())].contains(j))
+            .count(),
+        top3_embedding_ranks: top3
+            .iter()
+            .map(|j| by_emb.iter().position(|x| x == j).unwrap_or(usize::MAX))
+            .collect(),
+        top3_adding_detections: top3
+            .iter()
+            .filter(|&&j| e.effects[j].added_detections > 0)
+            .count(),
+        in_view_adding_detections: in_view
+            .iter()
+            .filter(|&&j| e.effects[j].added_detections > 0)
+            .count(),
+    }
 }
 
 #[derive(Serialize)]
@@ -138,6 +209,7 @@ fn run_placement(
     student: &mut LoadedStudent,
     shadow: &mut LoadedStudent,
     teacher: &mut dyn race_env::Policy,
+    encoder: &byol_encoder::Encoder,
     r_clean: &mut Renderer,
     r_dist: &mut Renderer,
 ) -> Result<PlacementOutput> {
@@ -190,6 +262,30 @@ fn run_placement(
             e.drop_without(attribution.all)
         );
     }
+    let embedding = embedding_effects(
+        encoder,
+        &scene,
+        &start,
+        r_dist,
+        cli.min_score,
+        &byol_encoder::DetectionConfig::default(),
+    )?;
+    let agree = agreement(&attribution, &embedding);
+    println!(
+        "  encoder at the start view: |z - z_clean| {:.3} ({:.3} standardised with the clean view's statistics), detections {} clean / {} placed ({} so standardised); {} in view, {} alone add a detection; Spearman(action drop, embedding drop) {}; action's top 3: embedding ranks {:?}, {} adding a detection",
+        embedding.all,
+        embedding.all_clean_stats,
+        embedding.detections_clean,
+        embedding.detections_all,
+        embedding.detections_all_clean_stats,
+        agree.in_view,
+        agree.in_view_adding_detections,
+        agree
+            .spearman_drops
+            .map_or("–".into(), |r| format!("{r:.2}")),
+        agree.top3_embedding_ranks,
+        agree.top3_adding_detections
+    );
     let mut flight_eval = eval.clone();
     if let Some(s) = cli.flight_env_seed {
         flight_eval.seed = s + k * cli.episodes as u64;
@@ -244,6 +340,8 @@ fn run_placement(
         flight_env_seed: flight_eval.seed,
         clean_successes: clean.successes,
         attribution,
+        embedding,
+        agreement: agree,
         flights,
     };
     std::fs::write(
@@ -283,6 +381,7 @@ fn main() -> Result<()> {
     let mut student = student_from(&registry, &spath)?;
     let mut shadow = student_from(&registry, &spath)?;
     let (_, mut teacher) = teacher_model_of(&registry, &spath)?;
+    let encoder = byol_encoder::Encoder::load(&student.encoder_path)?;
     let new_renderer = || {
         Renderer::new(RendererConfig {
             camera,
@@ -307,6 +406,7 @@ fn main() -> Result<()> {
             &mut student,
             &mut shadow,
             &mut teacher,
+            &encoder,
             &mut r_clean,
             &mut r_dist,
         )?);
@@ -346,6 +446,36 @@ fn main() -> Result<()> {
             per.join(" ")
         ));
     }
+    let ag: Vec<&Agreement> = outputs.iter().map(|o| &o.agreement).collect();
+    let sum = |f: &dyn Fn(&Agreement) -> usize| ag.iter().map(|a| f(a)).sum::<usize>();
+    let per = |f: &dyn Fn(&EmbeddingAttribution) -> String| {
+        outputs
+            .iter()
+            .map(|o| f(&o.embedding))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    md.push_str(&format!(
+        "\nThe encoder at the start view, per placement: |z − z_clean| {} (the placed view standardised with the clean view's mean and std: {}); detections clean {}, placed {}, placed and so standardised {}.\n",
+        per(&|e| format!("{:.3}", e.all)),
+        per(&|e| format!("{:.3}", e.all_clean_stats)),
+        per(&|e| e.detections_clean.to_string()),
+        per(&|e| e.detections_all.to_string()),
+        per(&|e| e.detections_all_clean_stats.to_string()),
+    ));
+    md.push_str(&format!(
+        "\nThe encoder at the start view (detections of score ≥ {}): per placement, Spearman of the action's and the embedding's drop over the distractors in view {}; of the action's top 3, {} of {} among the embedding's top 3 and {} adding a detection alone; of all {} in view, {} adding a detection alone.\n",
+        cli.min_score,
+        ag.iter()
+            .map(|a| a.spearman_drops.map_or("–".into(), |r| format!("{r:.2}")))
+            .collect::<Vec<_>>()
+            .join(" "),
+        sum(&|a| a.top3_shared),
+        3 * ag.len(),
+        sum(&|a| a.top3_adding_detections),
+        sum(&|a| a.in_view),
+        sum(&|a| a.in_view_adding_detections),
+    ));
     print!("{md}");
     // Every distractor in view of every placement: effect against place.
     let effects: Vec<(f32, &DistractorEffect)> = outputs

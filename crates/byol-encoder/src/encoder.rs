@@ -296,7 +296,16 @@ impl GateEncoder {
     /// goes through [`crate::infer::forward_per_image`], which gives the
     /// same numbers faster.
     pub fn forward(&self, x: &Tensor) -> Result<HeadOutputs> {
-        let mut y = self.standardise(x)?;
+        self.forward_standardised(&self.standardise(x)?)
+    }
+
+    /// Runs the detector on an input already standardised, `[N, S, S, 3]`
+    /// — [`GateEncoder::forward`] without its first step, to study the
+    /// input normalisation (e.g. an image standardised with another
+    /// image's statistics). Refuses any other shape.
+    pub fn forward_standardised(&self, y: &Tensor) -> Result<HeadOutputs> {
+        self.check_input(y)?;
+        let mut y = y.clone();
         let mut feats = Vec::with_capacity(5);
         for conv in &self.backbone {
             y = conv.forward(&y)?.relu()?;

@@ -204,3 +204,30 @@ fn pooling_parses_and_defaults_to_mean() {
         other => panic!("`max` accepted: {other:?}"),
     }
 }
+
+/// `forward` is its input's standardisation then `forward_standardised`;
+/// a standardised input of the wrong shape is refused.
+#[test]
+fn forward_is_standardise_then_forward_standardised() {
+    let enc = Encoder::new(EncoderConfig::default(), 5).expect("encoder");
+    let images = batch(2, 64);
+    let x = byol_encoder::images_to_tensor(&images, enc.config(), enc.device()).expect("tensor");
+    let net = enc.net();
+    let a = net.forward(&x).expect("forward");
+    let b = net
+        .forward_standardised(&net.standardise(&x).expect("standardise"))
+        .expect("forward_standardised");
+    for (ta, tb) in a.levels.iter().zip(&b.levels) {
+        let (va, vb) = (
+            ta.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            tb.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+        );
+        assert_eq!(va, vb);
+    }
+    let wrong = candle_core::Tensor::zeros((1, 32, 32, 3), candle_core::DType::F32, enc.device())
+        .expect("zeros");
+    match net.forward_standardised(&wrong) {
+        Err(EncoderError::Images { got, .. }) => assert!(got.contains("32"), "{got}"),
+        other => panic!("expected an Images error, got {:?}", other.map(|_| ())),
+    }
+}

@@ -11,9 +11,16 @@
 //! ([`race_env::evaluate_in_scene`]): if success comes back when the few
 //! distractors with the largest effect are gone, and not when as many
 //! others are, the placement is lost to those few.
+//!
+//! [`embedding_effects`] asks the same of the image encoder alone, at the
+//! start view: how much closer each distractor's absence brings the
+//! embedding to the clean view's, and which detections of the gate
+//! detector it alone accounts for — whether the distractors that move the
+//! action are the ones that move the encoder.
 
 use anyhow::{Result, bail};
-use gate_render::{CameraConfig, Pose, RenderSettings, Renderer, Scene};
+use byol_encoder::{Detection, DetectionConfig, Encoder, decode, iou};
+use gate_render::{CameraConfig, ImageBatch, Pose, RenderSettings, Renderer, Scene};
 use race_env::{EvalConfig, Policy};
 use serde::Serialize;
 
@@ -224,6 +231,160 @@ pub fn attribute(
     Ok(Attribution {
         window_steps: window,
         all,
+        effects,
+    })
+}
+
+/// One distractor's part in what the placement does to the encoder at
+/// the start view ([`embedding_effects`]).
+#[derive(Clone, Debug, Serialize)]
+pub struct EmbeddingEffect {
+    /// Its index in the scene's distractors.
+    pub index: usize,
+    /// How much closer the embedding of the start view comes to the clean
+    /// view's without it: `|z_all − z_clean| − |z_without − z_clean|`.
+    pub drop: f32,
+    /// Detections of the whole placement's start view (score at least the
+    /// threshold) that the view without it does not have (none of its
+    /// detections overlaps them at IoU ≥ 0.5): what it alone makes the
+    /// detector see.
+    pub added_detections: usize,
+}
+
+/// What a placement's distractors do to the encoder at the start view.
+#[derive(Clone, Debug, Serialize)]
+pub struct EmbeddingAttribution {
+    /// Score threshold of the detections counted.
+    pub min_score: f32,
+    /// `|z_all − z_clean|`: how far the whole placement moves the
+    /// embedding (unit-norm embeddings, so at most 2).
+    pub all: f32,
+    /// Detections of the clean start view.
+    pub detections_clean: usize,
+    /// Detections of the whole placement's start view.
+    pub detections_all: usize,
+    /// `|z_all − z_clean|` with the placement's start view standardised by
+    /// the clean view's mean and standard deviation instead of its own
+    /// (the encoder's first step): how much of the change comes through
+    /// the per-image statistics alone.
+    pub all_clean_stats: f32,
+    /// Detections of the placement's start view standardised that way.
+    pub detections_all_clean_stats: usize,
+    /// One per distractor, in scene order.
+    pub effects: Vec<EmbeddingEffect>,
+}
+
+impl EmbeddingAttribution {
+    /// Distractor indices by decreasing [`EmbeddingEffect::drop`].
+    pub fn by_drop(&self) -> Vec<usize> {
+        let mut idx: Vec<usize> = (0..self.effects.len()).collect();
+        idx.sort_by(|&a, &b| self.effects[b].drop.total_cmp(&self.effects[a].drop));
+        idx
+    }
+}
+
+/// Detections of `a` that no detection of `b` overlaps at IoU ≥ 0.5.
+fn unmatched(a: &[Detection], b: &[Detection]) -> usize {
+    a.iter()
+        .filter(|d| b.iter().all(|e| iou(&d.bbox_px, &e.bbox_px) < 0.5))
+        .count()
+}
+
+/// Splits what `scene`'s distractors do to `encoder` at the start view
+/// (rendered from `start` by `renderer`, at the encoder's input size)
+/// among them: the start view is rendered clean, with every distractor,
+/// and with every distractor but each one in turn; per distractor, how
+/// much closer its absence brings the embedding to the clean view's, and
+/// how many detections of score ≥ `min_score` (non-maximum suppression as
+/// `det` says) it alone accounts for. Leaves `renderer` on `scene`.
+pub fn embedding_effects(
+    encoder: &Encoder,
+    scene: &Scene,
+    start: &Pose,
+    renderer: &mut Renderer,
+    min_score: f32,
+    det: &DetectionConfig,
+) -> Result<EmbeddingAttribution> {
+    if scene.distractors.is_empty() {
+        bail!("the scene has no distractors to attribute the embedding's change to");
+    }
+    if !(0.0..=1.0).contains(&min_score) {
+        bail!("min_score must be a score in [0, 1], got {min_score}");
+    }
+    let settings = RenderSettings::default();
+    let mut scenes = vec![with_distractors_at(scene, &[], true)?, scene.clone()];
+    for j in 0..scene.distractors.len() {
+        scenes.push(with_distractors_at(scene, &[j], false)?);
+    }
+    let mut data = Vec::new();
+    let (mut h, mut w) = (0, 0);
+    for s in &scenes {
+        renderer.set_scene(s)?;
+        let view = renderer.render(std::slice::from_ref(start), &settings)?;
+        (h, w) = (view.height, view.width);
+        data.extend(view.data);
+    }
+    renderer.set_scene(scene)?;
+    let views = ImageBatch::from_raw(scenes.len(), h, w, data)?;
+    let z = encoder.embed_vec(&views)?;
+    let d = z.len() / scenes.len();
+    let dist = |a: usize, b: usize| -> f32 {
+        z[a * d..(a + 1) * d]
+            .iter()
+            .zip(&z[b * d..(b + 1) * d])
+            .map(|(x, y)| (x - y).powi(2))
+            .sum::<f32>()
+            .sqrt()
+    };
+    let dets = decode(&encoder.heads(&views)?, min_score, det)?;
+    let all = dist(1, 0);
+    // The placed view standardised with the clean view's statistics.
+    let px = |i: usize| -> Vec<f32> {
+        views.data[i * h * w * 3..(i + 1) * h * w * 3]
+            .iter()
+            .map(|&b| b as f32 / 255.0)
+            .collect()
+    };
+    let (clean_px, placed_px) = (px(0), px(1));
+    let mean = clean_px.iter().sum::<f32>() / clean_px.len() as f32;
+    let var = clean_px.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / clean_px.len() as f32;
+    // As `GateEncoder::standardise`: the same 1e-4 under the root.
+    let std = (var + 1e-4).sqrt();
+    // Both views through the same path (the graph), so that equal inputs
+    // give equal embeddings.
+    let y: Vec<f32> = clean_px
+        .iter()
+        .chain(&placed_px)
+        .map(|v| (v - mean) / std)
+        .collect();
+    let y = candle_core::Tensor::from_vec(y, (2, h, w, 3), encoder.device())?;
+    let heads = encoder.net().forward_standardised(&y)?;
+    let z_cs = encoder
+        .net()
+        .embedding(&heads)?
+        .flatten_all()?
+        .to_vec1::<f32>()?;
+    let all_clean_stats = z_cs[..d]
+        .iter()
+        .zip(&z_cs[d..])
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f32>()
+        .sqrt();
+    let detections_all_clean_stats = decode(&heads, min_score, det)?[1].len();
+    let effects = (0..scene.distractors.len())
+        .map(|j| EmbeddingEffect {
+            index: j,
+            drop: all - dist(2 + j, 0),
+            added_detections: unmatched(&dets[1], &dets[2 + j]),
+        })
+        .collect();
+    Ok(EmbeddingAttribution {
+        min_score,
+        all,
+        detections_clean: dets[0].len(),
+        detections_all: dets[1].len(),
+        all_clean_stats,
+        detections_all_clean_stats,
         effects,
     })
 }
@@ -468,6 +629,69 @@ mod tests {
         assert_eq!(b.left_out, a.all);
         assert_eq!(a.by_drop(), vec![1, 0]);
         assert_eq!(a.by_alone(), vec![1, 0]);
+    }
+
+    /// The encoder's side: a box filling the view moves the embedding and
+    /// one behind the camera does not; the views are rendered at the
+    /// encoder's input size.
+    #[test]
+    fn the_embedding_moves_with_a_box_in_view_only() {
+        let eval = EvalConfig::for_track(Track::circle());
+        let camera = eval.env.camera;
+        let env = RaceVecEnv::new(eval.env.clone(), 1, eval.seed).unwrap();
+        let start = env.body_poses()[0];
+        let template = Track::circle().scene().with_distractors(&DistractorConfig {
+            blue_boxes: 1,
+            random_objects: 0,
+            seed: 0,
+        });
+        let forward = start.rotation * glam::Vec3::X;
+        let mut ahead = template.distractors[0];
+        ahead.pose.position = start.position + 2.5 * forward;
+        let mut behind = ahead;
+        behind.pose.position = start.position - 4.0 * forward;
+        let mut scene = Track::circle().scene();
+        scene.distractors = vec![behind, ahead];
+        let encoder = Encoder::new(byol_encoder::EncoderConfig::default(), 0).unwrap();
+        let mut r = Renderer::new(RendererConfig {
+            camera,
+            ..Default::default()
+        })
+        .unwrap();
+        let det = DetectionConfig::default();
+        let a = embedding_effects(&encoder, &scene, &start, &mut r, 0.5, &det).unwrap();
+        assert_eq!(a.effects.len(), 2);
+        assert!(a.all > 0.0, "the placement moves z by {}", a.all);
+        // Without the box behind, the view is the whole placement's; without
+        // the box ahead, it is the clean one.
+        assert_eq!(a.effects[0].drop, 0.0);
+        assert_eq!(a.effects[0].added_detections, 0);
+        assert!(
+            (a.effects[1].drop - a.all).abs() < 1e-6,
+            "{:?}",
+            a.effects[1]
+        );
+        assert_eq!(a.by_drop(), vec![1, 0]);
+        // With only the box behind the camera the placed view is the clean
+        // one, and so are its statistics: nothing moves.
+        let mut behind_only = scene.clone();
+        behind_only.distractors = vec![behind];
+        let b = embedding_effects(&encoder, &behind_only, &start, &mut r, 0.5, &det).unwrap();
+        assert_eq!(b.all, 0.0);
+        assert_eq!(b.all_clean_stats, 0.0);
+        assert_eq!(b.detections_all_clean_stats, b.detections_clean);
+        let e = embedding_effects(&encoder, &scene, &start, &mut r, 1.5, &det).unwrap_err();
+        assert!(e.to_string().contains("min_score"), "{e}");
+        let e = embedding_effects(
+            &encoder,
+            &Track::circle().scene(),
+            &start,
+            &mut r,
+            0.5,
+            &det,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("no distractors"), "{e}");
     }
 
     /// The removal flights take out what their rule says, the random draws
