@@ -283,6 +283,15 @@ impl EmbeddingAttribution {
     }
 }
 
+/// Euclidean distance of two embeddings.
+fn l2(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f32>()
+        .sqrt()
+}
+
 /// Detections of `a` that no detection of `b` overlaps at IoU ≥ 0.5.
 fn unmatched(a: &[Detection], b: &[Detection]) -> usize {
     a.iter()
@@ -328,14 +337,7 @@ pub fn embedding_effects(
     let views = ImageBatch::from_raw(scenes.len(), h, w, data)?;
     let z = encoder.embed_vec(&views)?;
     let d = z.len() / scenes.len();
-    let dist = |a: usize, b: usize| -> f32 {
-        z[a * d..(a + 1) * d]
-            .iter()
-            .zip(&z[b * d..(b + 1) * d])
-            .map(|(x, y)| (x - y).powi(2))
-            .sum::<f32>()
-            .sqrt()
-    };
+    let dist = |a: usize, b: usize| l2(&z[a * d..(a + 1) * d], &z[b * d..(b + 1) * d]);
     let dets = decode(&encoder.heads(&views)?, min_score, det)?;
     let all = dist(1, 0);
     // The placed view standardised with the clean view's statistics.
@@ -364,12 +366,7 @@ pub fn embedding_effects(
         .embedding(&heads)?
         .flatten_all()?
         .to_vec1::<f32>()?;
-    let all_clean_stats = z_cs[..d]
-        .iter()
-        .zip(&z_cs[d..])
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f32>()
-        .sqrt();
+    let all_clean_stats = l2(&z_cs[..d], &z_cs[d..]);
     let detections_all_clean_stats = decode(&heads, min_score, det)?[1].len();
     let effects = (0..scene.distractors.len())
         .map(|j| EmbeddingEffect {
@@ -574,16 +571,12 @@ mod tests {
         assert!(err.to_string().contains("distractor 5"), "{err}");
     }
 
-    /// A box in view moves the action alone and its absence lowers the
-    /// deviation; one behind the camera does neither; the rankings follow.
-    #[test]
-    fn a_box_in_view_matters_and_one_behind_the_camera_does_not() {
-        let mut eval = EvalConfig::for_track(Track::circle());
-        eval.episodes = 2;
-        let camera = eval.env.camera;
+    /// The first episode's start pose of `eval` and the circle scene with
+    /// two boxes: one behind the camera (index 0) and one a few metres
+    /// ahead of it (index 1).
+    fn behind_and_ahead(eval: &EvalConfig) -> (Pose, Scene) {
         let env = RaceVecEnv::new(eval.env.clone(), 1, eval.seed).unwrap();
         let start = env.body_poses()[0];
-        // Two boxes: one a few metres ahead of the camera, one behind it.
         let template = Track::circle().scene().with_distractors(&DistractorConfig {
             blue_boxes: 1,
             random_objects: 0,
@@ -596,6 +589,17 @@ mod tests {
         behind.pose.position = start.position - 4.0 * forward;
         let mut scene = Track::circle().scene();
         scene.distractors = vec![behind, ahead];
+        (start, scene)
+    }
+
+    /// A box in view moves the action alone and its absence lowers the
+    /// deviation; one behind the camera does neither; the rankings follow.
+    #[test]
+    fn a_box_in_view_matters_and_one_behind_the_camera_does_not() {
+        let mut eval = EvalConfig::for_track(Track::circle());
+        eval.episodes = 2;
+        let camera = eval.env.camera;
+        let (start, scene) = behind_and_ahead(&eval);
         let (mut s, mut sh) = (student(), student());
         let mut teacher = MlpActorCritic::new(MlpConfig::default()).unwrap();
         let mut r1 = Renderer::new(RendererConfig::default()).unwrap();
@@ -638,20 +642,7 @@ mod tests {
     fn the_embedding_moves_with_a_box_in_view_only() {
         let eval = EvalConfig::for_track(Track::circle());
         let camera = eval.env.camera;
-        let env = RaceVecEnv::new(eval.env.clone(), 1, eval.seed).unwrap();
-        let start = env.body_poses()[0];
-        let template = Track::circle().scene().with_distractors(&DistractorConfig {
-            blue_boxes: 1,
-            random_objects: 0,
-            seed: 0,
-        });
-        let forward = start.rotation * glam::Vec3::X;
-        let mut ahead = template.distractors[0];
-        ahead.pose.position = start.position + 2.5 * forward;
-        let mut behind = ahead;
-        behind.pose.position = start.position - 4.0 * forward;
-        let mut scene = Track::circle().scene();
-        scene.distractors = vec![behind, ahead];
+        let (start, scene) = behind_and_ahead(&eval);
         let encoder = Encoder::new(byol_encoder::EncoderConfig::default(), 0).unwrap();
         let mut r = Renderer::new(RendererConfig {
             camera,
@@ -675,7 +666,7 @@ mod tests {
         // With only the box behind the camera the placed view is the clean
         // one, and so are its statistics: nothing moves.
         let mut behind_only = scene.clone();
-        behind_only.distractors = vec![behind];
+        behind_only.distractors = vec![scene.distractors[0]];
         let b = embedding_effects(&encoder, &behind_only, &start, &mut r, 0.5, &det).unwrap();
         assert_eq!(b.all, 0.0);
         assert_eq!(b.all_clean_stats, 0.0);
