@@ -111,8 +111,16 @@ fn main() -> Result<()> {
     let mut student = student_from(&registry, &spath)?;
     let mut shadow = student_from(&registry, &spath)?;
     let (tpath, mut teacher) = teacher_model_of(&registry, &spath)?;
-    let mut r_clean = Renderer::new(RendererConfig::default())?;
-    let mut r_dist = Renderer::new(RendererConfig::default())?;
+    // The camera renders at the student's encoder's image size.
+    let camera = student.student.camera();
+    eval.env.camera = camera;
+    disturbed.env.camera = camera;
+    let renderer_config = RendererConfig {
+        camera,
+        ..Default::default()
+    };
+    let mut r_clean = Renderer::new(renderer_config)?;
+    let mut r_dist = Renderer::new(renderer_config)?;
     println!("{}; disturbed copy: {disturbance}", student.describe());
     let episodes = along_clean_flight(
         &mut student.student,

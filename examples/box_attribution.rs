@@ -224,6 +224,7 @@ fn run_placement(
     };
     placement.validate()?;
     let scene = setup.track.scene().with_distractors(&placement);
+    eval.env.camera = student.student.camera();
     let camera = eval.env.camera;
     // The first episode's start pose, as the flights start it.
     let mut start_cfg = eval.env.clone();
@@ -365,7 +366,6 @@ fn main() -> Result<()> {
     let (blue, objects, cell) =
         race_pipeline::cli::distractor_cell(cli.blue_boxes, cli.random_objects);
     let env = race_env::EnvConfig::for_track(track.clone());
-    let camera = env.camera;
     let setup = Setup {
         stem: format!("box_attribution-{}-{}", track.name, cell.replace(' ', "-")),
         window: ((cli.window_s / env.dt_s).round() as usize).max(1),
@@ -382,6 +382,7 @@ fn main() -> Result<()> {
     let mut shadow = student_from(&registry, &spath)?;
     let (_, mut teacher) = teacher_model_of(&registry, &spath)?;
     let encoder = byol_encoder::Encoder::load(&student.encoder_path)?;
+    let camera = student.student.camera();
     let new_renderer = || {
         Renderer::new(RendererConfig {
             camera,

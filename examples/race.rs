@@ -106,7 +106,13 @@ fn main() -> Result<()> {
     )?;
     chosen.description.iter().for_each(|l| println!("{l}"));
     let mut policy = chosen.policy;
-    let mut renderer = Renderer::new(RendererConfig::default())?;
+    if let Some(camera) = chosen.camera {
+        cfg.env.camera = camera;
+    }
+    let mut renderer = Renderer::new(RendererConfig {
+        camera: cfg.env.camera,
+        ..Default::default()
+    })?;
     println!("renderer: {}", renderer_label(&renderer));
     let mut report = evaluate_with_renderer(policy.as_mut(), &cfg, Some(&mut renderer))?;
     let name = &track.name;

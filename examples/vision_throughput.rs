@@ -124,6 +124,7 @@ fn main() -> Result<()> {
             )
         })
         .collect();
+    let side = encoders[0].config().image_size;
     let tcn_for = |e: &Encoder, seed: u64| {
         let cfg = TcnConfig {
             embedding_dim: e.config().embedding_dim(),
@@ -148,8 +149,13 @@ fn main() -> Result<()> {
     };
     let mut env_cfg = EnvConfig::for_track(Track::circle());
     env_cfg.init.along_track_prob = 1.0;
+    // The camera renders at the encoders' image size.
+    env_cfg.camera = gate_render::CameraConfig::square(side as u32);
     let mut env = RaceVecEnv::new(env_cfg, n, 0)?;
-    let mut renderer = Renderer::new(RendererConfig::default())?;
+    let mut renderer = Renderer::new(RendererConfig {
+        camera: env.config().camera,
+        ..Default::default()
+    })?;
     renderer.set_scene(&env.config().track.scene())?;
     let mut obs = vec![0.0; n * env.obs_dim()];
     env.reset(&mut obs)?;

@@ -54,8 +54,9 @@ pub struct EncoderConfig {
     /// Channels of the neck (default: 32).
     pub neck_channels: usize,
     /// Side of the grid each head output (strides 8, 16, 32) is
-    /// average-pooled to for the embedding; each must divide its scale's
-    /// grid (`image_size / stride`) (default: 2, 2, 2).
+    /// average-pooled to for the embedding, at most its scale's grid
+    /// (`image_size / stride`); one that does not divide it is pooled in
+    /// overlapping adaptive bins ([`adaptive_bin`]) (default: 2, 2, 2).
     pub pool_grids: [usize; LEVELS],
     /// How the head outputs are pooled into the embedding (default:
     /// [`Pooling::Mean`], the shipped encoders' read-out).
@@ -152,11 +153,11 @@ impl EncoderConfig {
             .zip(self.grid_sizes().iter())
             .enumerate()
         {
-            if g == 0 || !cells.is_multiple_of(g) {
+            if g == 0 || g > cells {
                 return Err(EncoderError::Config {
                     field: "pool_grids",
                     reason: format!(
-                        "each must divide its scale's grid; scale {l} (stride {}) has {cells}×{cells} cells, got {g}",
+                        "each must be in 1..=its scale's grid; scale {l} (stride {}) has {cells}×{cells} cells, got {g}",
                         STRIDES[l]
                     ),
                 });
@@ -165,7 +166,9 @@ impl EncoderConfig {
         Ok(())
     }
 
-    /// Size D of the embedding: `13 · Σ_l pool_grids[l]²`.
+    /// Size D of the embedding: `13 · Σ_l pool_grids[l]²` (whatever the
+    /// image size: a grid that does not divide its scale's cells is pooled
+    /// in overlapping adaptive bins, [`adaptive_bin`]).
     pub fn embedding_dim(&self) -> usize {
         HEAD_CHANNELS * self.pool_grids.iter().map(|g| g * g).sum::<usize>()
     }
@@ -344,17 +347,38 @@ impl GateEncoder {
                 Pooling::Gated => rest.broadcast_mul(&obj)?,
             };
             let t = Tensor::cat(&[obj, rest], 3)?;
-            let pooled = t
-                .reshape((n, g, h / g, g, w / g, c))?
-                .mean(4)?
-                .mean(2)?
-                .reshape((n, g * g * c))?;
+            let pooled = if h.is_multiple_of(g) && w.is_multiple_of(g) {
+                t.reshape((n, g, h / g, g, w / g, c))?
+                    .mean(4)?
+                    .mean(2)?
+                    .reshape((n, g * g * c))?
+            } else {
+                // Adaptive bins (as PyTorch's `AdaptiveAvgPool2d`): bin i
+                // of g covers cells ⌊i·h/g⌋ ..< ⌈(i+1)·h/g⌉, so neighbouring
+                // bins share a cell where g does not divide the grid.
+                let mut bins = Vec::with_capacity(g * g);
+                for gy in 0..g {
+                    let (y0, y1) = adaptive_bin(gy, g, h);
+                    let row = t.narrow(1, y0, y1 - y0)?;
+                    for gx in 0..g {
+                        let (x0, x1) = adaptive_bin(gx, g, w);
+                        bins.push(row.narrow(2, x0, x1 - x0)?.mean(2)?.mean(1)?);
+                    }
+                }
+                Tensor::stack(&bins, 1)?.reshape((n, g * g * c))?
+            };
             parts.push(pooled);
         }
         let z = Tensor::cat(&parts, 1)?;
         let norm = (z.sqr()?.sum_keepdim(1)? + 1e-12)?.sqrt()?;
         Ok(z.broadcast_div(&norm)?)
     }
+}
+
+/// Cells `start..end` of bin `i` when `cells` cells are pooled into `g`
+/// bins: `⌊i·cells/g⌋ ..< ⌈(i+1)·cells/g⌉`.
+pub fn adaptive_bin(i: usize, g: usize, cells: usize) -> (usize, usize) {
+    (i * cells / g, ((i + 1) * cells).div_ceil(g))
 }
 
 /// Converts a `gate-render` batch `[N, H, W, 3]` of `u8` into an f32

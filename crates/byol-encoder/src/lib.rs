@@ -22,7 +22,7 @@ pub use detect::{
 };
 pub use encoder::{
     Encoder, EncoderConfig, GateEncoder, HEAD_CHANNELS, HeadOutputs, LEVELS, Pooling, STRIDES,
-    images_to_tensor,
+    adaptive_bin, images_to_tensor,
 };
 pub use error::{EncoderError, Result};
 pub use train::{StepLosses, TrainConfig, Trainer, evaluate_detection};

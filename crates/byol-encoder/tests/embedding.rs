@@ -34,6 +34,73 @@ fn embedding_shape_and_unit_norm() {
     assert_eq!(enc.embed(&batch(2, 128)).expect("embed").dims(), &[2, 624]);
 }
 
+/// At 96 px the stride-32 scale has 3 × 3 cells: the default 2 × 2 grid
+/// pools it in overlapping adaptive bins (cells 0–1 and 1–2), the other
+/// scales (12 and 6 cells) in disjoint ones, and the embedding keeps its
+/// 156 values.
+#[test]
+fn a_grid_that_does_not_divide_its_scale_pools_in_adaptive_bins() {
+    use byol_encoder::{HEAD_CHANNELS, adaptive_bin, images_to_tensor};
+    assert_eq!(
+        (adaptive_bin(0, 2, 3), adaptive_bin(1, 2, 3)),
+        ((0, 2), (1, 3))
+    );
+    assert_eq!(
+        (adaptive_bin(0, 2, 6), adaptive_bin(1, 2, 6)),
+        ((0, 3), (3, 6))
+    );
+    let cfg = EncoderConfig {
+        image_size: 96,
+        ..Default::default()
+    };
+    assert_eq!(cfg.grid_sizes(), [12, 6, 3]);
+    let enc = Encoder::new(cfg, 4).expect("encoder");
+    let imgs = batch(2, 96);
+    let x = images_to_tensor(&imgs, enc.config(), enc.device()).expect("tensor");
+    let heads = enc.net().forward(&x).expect("forward");
+    let z = enc.net().embedding(&heads).expect("embedding");
+    assert_eq!(z.dims(), &[2, 156]);
+    let z = z.to_vec2::<f32>().expect("rows");
+    let c = HEAD_CHANNELS;
+    for (img, row) in z.iter().enumerate() {
+        let mut expect = Vec::new();
+        for t in &heads.levels {
+            let (_, h, w, _) = t.dims4().expect("dims");
+            let v = t.get(img).expect("image").to_vec3::<f32>().expect("cells");
+            for gy in 0..2 {
+                let (y0, y1) = adaptive_bin(gy, 2, h);
+                for gx in 0..2 {
+                    let (x0, x1) = adaptive_bin(gx, 2, w);
+                    let mut acc = vec![0f64; c];
+                    for row in &v[y0..y1] {
+                        for cell in &row[x0..x1] {
+                            acc[0] += 1.0 / (1.0 + (-cell[0] as f64).exp());
+                            for k in 1..c {
+                                acc[k] += cell[k] as f64;
+                            }
+                        }
+                    }
+                    let cells = ((y1 - y0) * (x1 - x0)) as f64;
+                    expect.extend(acc.iter().map(|a| a / cells));
+                }
+            }
+        }
+        let norm = expect.iter().map(|v| v * v).sum::<f64>().sqrt();
+        for (k, (&a, b)) in row.iter().zip(&expect).enumerate() {
+            assert!(
+                (a as f64 - b / norm).abs() < 1e-5,
+                "image {img}, dim {k}: {a} vs {}",
+                b / norm
+            );
+        }
+    }
+    // The per-image inference path gives the same embedding.
+    let fast = enc.embed_vec(&imgs).expect("embed");
+    for (a, b) in fast.iter().zip(z.concat()) {
+        assert!((a - b).abs() < 1e-4, "{a} vs {b}");
+    }
+}
+
 #[test]
 fn same_seed_same_weights_different_seed_different() {
     let a = Encoder::new(EncoderConfig::default(), 7).expect("a");

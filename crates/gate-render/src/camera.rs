@@ -131,6 +131,22 @@ pub struct Projection {
 }
 
 impl CameraConfig {
+    /// The default camera (field of view, tilt, mount, clip distances) at
+    /// `side × side` pixels: a gate spans `side / 64` times the pixels it
+    /// spans in the default 64 × 64 image.
+    ///
+    /// ```
+    /// let c = gate_render::CameraConfig::square(96);
+    /// assert_eq!((c.width, c.height, c.hfov_deg), (96, 96, 90.0));
+    /// ```
+    pub fn square(side: u32) -> Self {
+        Self {
+            width: side,
+            height: side,
+            ..Self::default()
+        }
+    }
+
     /// Checks resolution, field of view, tilt, mount and clip distances.
     pub fn validate(&self) -> Result<()> {
         for (name, v) in [("width", self.width), ("height", self.height)] {

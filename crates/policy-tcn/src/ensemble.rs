@@ -63,6 +63,19 @@ impl StudentEnsemble {
                 "StudentEnsemble: needs at least one member".into(),
             ));
         }
+        if let Some(first) = encoders.first() {
+            let side = first.config().image_size;
+            if let Some((i, e)) = encoders
+                .iter()
+                .enumerate()
+                .find(|(_, e)| e.config().image_size != side)
+            {
+                return Err(PolicyError::Config(format!(
+                    "StudentEnsemble: every encoder must read one image size (one camera renders for all); encoder 0 reads {side} px, encoder {i} {} px",
+                    e.config().image_size
+                )));
+            }
+        }
         let mut used = vec![false; encoders.len()];
         for (k, (e, m)) in members.iter().enumerate() {
             let encoder = encoders.get(*e).ok_or_else(|| {
@@ -123,6 +136,11 @@ impl StudentEnsemble {
     /// The members.
     pub fn members(&self) -> &[TcnStudent] {
         &self.members
+    }
+
+    /// Side in pixels of the square images every member's encoder reads.
+    pub fn image_size(&self) -> usize {
+        self.encoders[0].config().image_size
     }
 
     /// The frozen encoders (one unless built by
@@ -435,6 +453,21 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("no member reads encoder 1"), "{e}");
+        // Encoders of two image sizes (one camera renders for all).
+        let e96 = Encoder::new(
+            EncoderConfig {
+                image_size: 96,
+                ..Default::default()
+            },
+            1,
+        )
+        .unwrap();
+        let e = StudentEnsemble::with_encoders(
+            vec![encoder(), e96],
+            vec![(0, tcn(0, &encoder())), (1, tcn(1, &encoder()))],
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("encoder 1 96 px"), "{e}");
         // Features of no whole number of envs.
         let mut one = StudentEnsemble::new(vec![tcn(0, &encoder())], encoder()).unwrap();
         let e = one.push(&[0.0; 5]).unwrap_err();

@@ -60,7 +60,10 @@ struct Condition {
 }
 
 /// Gate-size bands of the AP by size: name and `[min, max)` of the
-/// opening's larger side in the image (px, `byol_encoder::gate_size_px`).
+/// opening's larger side in the image (px, `byol_encoder::gate_size_px`),
+/// in pixels of a 64 × 64 image: an encoder of another image size `S` is
+/// scored on the bands scaled by `S / 64`, so a band holds the same gates
+/// at every resolution.
 pub const SIZE_BANDS: [(&str, f32, f32); 4] = [
     ("small (< 8 px)", 0.0, 8.0),
     ("medium (8–24 px)", 8.0, 24.0),
@@ -410,7 +413,24 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
     }
     let det = DetectionConfig::default();
     let d = encoders[0].2.config().embedding_dim();
-    let mut renderer = Renderer::new(RendererConfig::default())?;
+    // One renderer per image size the encoders read (each encoder sees the
+    // same viewpoints at its own resolution).
+    let mut renderers: Vec<Renderer> = Vec::new();
+    let mut renderer_of = Vec::with_capacity(encoders.len());
+    for (_, _, e) in &encoders {
+        let camera = gate_render::CameraConfig::square(e.config().image_size as u32);
+        let k = match renderers.iter().position(|r| r.camera() == &camera) {
+            Some(k) => k,
+            None => {
+                renderers.push(Renderer::new(RendererConfig {
+                    camera,
+                    ..Default::default()
+                })?);
+                renderers.len() - 1
+            }
+        };
+        renderer_of.push(k);
+    }
     let tracks = ["circle", "figure8", "splits"];
     let mut acc: Vec<Vec<MetricsAccumulator>> = encoders
         .iter()
@@ -424,7 +444,10 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
     // [encoder][condition][size band]
     let mut size_acc: Vec<Vec<Vec<MetricsAccumulator>>> = encoders
         .iter()
-        .map(|_| {
+        .map(|(_, _, e)| {
+            // Band limits are pixels of a 64 × 64 image: the same gates
+            // fall in a band whatever the encoder's resolution.
+            let px = e.config().image_size as f32 / 64.0;
             CONDITIONS
                 .iter()
                 .map(|_| {
@@ -434,8 +457,12 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                     };
                     SIZE_BANDS
                         .iter()
-                        .map(|&(_, lo, hi)| MetricsAccumulator::for_sizes(det, lo, hi))
-                        .chain([MetricsAccumulator::for_sizes(loose, 8.0, f32::INFINITY)])
+                        .map(|&(_, lo, hi)| MetricsAccumulator::for_sizes(det, lo * px, hi * px))
+                        .chain([MetricsAccumulator::for_sizes(
+                            loose,
+                            8.0 * px,
+                            f32::INFINITY,
+                        )])
                         .collect()
                 })
                 .collect()
@@ -489,14 +516,19 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
         let mut lap_z: Vec<BTreeMap<&str, Vec<f32>>> = vec![BTreeMap::new(); encoders.len()];
         for (ci, c) in CONDITIONS.iter().enumerate() {
             let scene = scene_for(&track, c, seed + ti as u64);
-            renderer.set_scene(&scene)?;
-            let imgs = renderer.render(&poses, &settings(c))?;
-            let truth: Vec<_> = poses
-                .iter()
-                .map(|p| scene.ground_truth(renderer.camera(), p))
-                .collect();
-            let lap_imgs = renderer.render(&lap, &settings(c))?;
+            let mut views = Vec::with_capacity(renderers.len());
+            for renderer in &mut renderers {
+                renderer.set_scene(&scene)?;
+                let imgs = renderer.render(&poses, &settings(c))?;
+                let truth: Vec<_> = poses
+                    .iter()
+                    .map(|p| scene.ground_truth(renderer.camera(), p))
+                    .collect();
+                let lap_imgs = renderer.render(&lap, &settings(c))?;
+                views.push((imgs, truth, lap_imgs));
+            }
             for (ei, (_, _, enc)) in encoders.iter().enumerate() {
+                let (imgs, truth, lap_imgs) = &views[renderer_of[ei]];
                 let mut track_acc = MetricsAccumulator::new(det);
                 for start in (0..imgs.n).step_by(256) {
                     let n = (imgs.n - start).min(256);
@@ -521,11 +553,11 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                     .entry(name.to_string())
                     .or_default()
                     .insert(c.name.to_string(), track_acc.finish());
-                lap_z[ei].insert(c.name, enc.embed_vec(&lap_imgs)?);
+                lap_z[ei].insert(c.name, enc.embed_vec(lap_imgs)?);
                 if ci == 0 {
                     // Linear-probe data: z of each clean view with a gate,
                     // and the centre of its largest positive gate.
-                    let z = enc.embed_vec(&imgs)?;
+                    let z = enc.embed_vec(imgs)?;
                     for (k, t) in truth.iter().enumerate() {
                         let best = t
                             .iter()
@@ -562,7 +594,7 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                             },
                         ),
                     ] {
-                        let z = enc.embed_vec(&augmented(&lap_imgs, &acfg, seed + 17)?)?;
+                        let z = enc.embed_vec(&augmented(lap_imgs, &acfg, seed + 17)?)?;
                         let sims = cos_rows(&lap_z[ei]["clean"], &z, d);
                         aug_acc[ei]
                             .entry(aname.to_string())

@@ -70,6 +70,22 @@ pub fn student_members(path: &Path) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
+/// Makes `renderer` render with `camera`: replaces it with a new renderer
+/// (default backend) when it renders with another camera, e.g. a student
+/// whose encoder reads another image size than the renderer's.
+pub fn ensure_camera(
+    renderer: &mut gate_render::Renderer,
+    camera: &gate_render::CameraConfig,
+) -> Result<()> {
+    if renderer.camera() != camera {
+        *renderer = gate_render::Renderer::new(gate_render::RendererConfig {
+            camera: *camera,
+            ..Default::default()
+        })?;
+    }
+    Ok(())
+}
+
 /// A vision student as loaded: one network, or an ensemble of them.
 pub enum StudentPolicy {
     /// One student checkpoint.
@@ -79,6 +95,17 @@ pub enum StudentPolicy {
 }
 
 impl StudentPolicy {
+    /// The camera the student's encoder reads: the default camera at the
+    /// encoder's image size ([`gate_render::CameraConfig::square`]). Render
+    /// its images with it, and set it as the evaluation env's camera.
+    pub fn camera(&self) -> gate_render::CameraConfig {
+        let side = match self {
+            Self::Single(s) => s.encoder.config().image_size,
+            Self::Ensemble(e) => e.image_size(),
+        };
+        gate_render::CameraConfig::square(side as u32)
+    }
+
     fn inner(&mut self) -> &mut dyn Policy {
         match self {
             Self::Single(s) => s.as_mut(),

@@ -58,6 +58,7 @@ fn record(
     seed: u64,
 ) -> Result<Recording> {
     let mut cfg = EnvConfig::for_track(track.clone());
+    cfg.camera = *renderer.camera();
     cfg.init.along_track_prob = 0.5;
     let mut env = RaceVecEnv::new(cfg, envs, seed)?;
     renderer.set_scene(&track.scene())?;
@@ -246,7 +247,10 @@ pub fn run(args: &ProbeArgs, registry: &crate::registry::Registry) -> Result<()>
         .with_context(|| format!("no teacher registered for `{}`", track.name))?;
     let teacher = crate::models::load_teacher(&teacher_path)?;
     let encoder = Encoder::load(&enc_path).with_context(|| format!("loading {enc_path}"))?;
-    let mut renderer = Renderer::new(RendererConfig::default())?;
+    let mut renderer = Renderer::new(RendererConfig {
+        camera: gate_render::CameraConfig::square(encoder.config().image_size as u32),
+        ..Default::default()
+    })?;
     let d = encoder.config().embedding_dim();
     let train = record(&track, &teacher, &encoder, &mut renderer, envs, steps, seed)?;
     let test = record(

@@ -28,6 +28,10 @@ pub struct ChosenPolicy {
     pub policy: Box<dyn Policy>,
     /// Lines describing what was loaded (and what it saw in training).
     pub description: Vec<String>,
+    /// The camera a vision student's images must be rendered with (its
+    /// encoder's image size); `None` for a policy without images. Set it
+    /// as the evaluation env's camera and the renderer's.
+    pub camera: Option<gate_render::CameraConfig>,
 }
 
 /// Loads the policy of `choice` for `track`: `weights` when given (a
@@ -67,6 +71,7 @@ pub fn choose_policy(
                 Ok(ChosenPolicy {
                     policy: Box::new(load_teacher(p)?),
                     description,
+                    camera: None,
                 })
             }
             None => {
@@ -77,6 +82,7 @@ pub fn choose_policy(
                 Ok(ChosenPolicy {
                     policy: baseline()?,
                     description,
+                    camera: None,
                 })
             }
         }
@@ -85,6 +91,7 @@ pub fn choose_policy(
         PolicyChoice::Baseline => Ok(ChosenPolicy {
             policy: baseline()?,
             description: vec!["policy: baseline controller".into()],
+            camera: None,
         }),
         PolicyChoice::Teacher => teacher(Vec::new()),
         PolicyChoice::Student => match &student_path {
@@ -95,6 +102,7 @@ pub fn choose_policy(
                     format!("trained with: {}", s.exposure()),
                 ];
                 Ok(ChosenPolicy {
+                    camera: Some(s.student.camera()),
                     policy: Box::new(s.student),
                     description,
                 })

@@ -493,6 +493,8 @@ recipe! {
         box_loss: byol_encoder::BoxLoss,
         /// Objectness target of a positive cell: the IoU of its predicted box instead of 1 (default: false; `byol_encoder::DetectionConfig::iou_objectness`).
         iou_objectness: bool,
+        /// Side in pixels of the square camera images the dataset is rendered at, and so of the encoder's input and of every student on it (default: 64, the renderer's default camera; a multiple of 32). The field of view does not change: a gate spans `image_size / 64` times the pixels it spans at 64.
+        image_size: usize,
     }
 }
 
@@ -521,11 +523,24 @@ impl Recipe for EncoderRecipe {
         if let Some(p) = self.paste_prob {
             probability("paste_prob", p.into())?;
         }
+        if let Some(s) = self.image_size {
+            check(
+                (32..=512).contains(&s) && s.is_multiple_of(32),
+                "image_size",
+                || format!("must be a multiple of 32 in 32..=512, got {s}"),
+            )?;
+        }
         Ok(())
     }
 }
 
 impl EncoderRecipe {
+    /// The camera the dataset is rendered with: the renderer's default
+    /// camera at `image_size` pixels square.
+    pub fn camera(&self) -> gate_render::CameraConfig {
+        gate_render::CameraConfig::square(self.image_size.unwrap_or(64) as u32)
+    }
+
     /// The teacher `flight_teachers` names for `track`, if any.
     pub fn flight_teacher(&self, track: &str) -> Option<&str> {
         self.flight_teachers

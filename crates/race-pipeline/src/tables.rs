@@ -488,6 +488,13 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
             }
         }
         if let Some(s) = student.as_mut() {
+            // The student's camera renders at its encoder's image size.
+            let base = {
+                let mut c = base.clone();
+                c.env.camera = s.camera();
+                c
+            };
+            crate::models::ensure_camera(&mut renderer, &base.env.camera)?;
             let p: &mut dyn Policy = s;
             let r = &mut renderer;
             let reports = fly(p, &base, Some(&mut *r), table1_seeds, |_, _| {})?;

@@ -61,7 +61,10 @@ pub fn generate(
     let max_random_objects = recipe.max_random_objects;
     let mut scene_rng = SmallRng::seed_from_u64(seed ^ 0xd157_7ac7_0125_0bb5);
     let tracks = ["circle", "figure8", "splits"];
-    let mut renderer = Renderer::new(RendererConfig::default())?;
+    let mut renderer = Renderer::new(RendererConfig {
+        camera: recipe.camera(),
+        ..Default::default()
+    })?;
     let size = renderer.camera().width as usize;
     let mut sources = Vec::new();
     let mut writer = ShardWriter::new(

@@ -65,6 +65,12 @@ pub fn train(
     let (ds, ds_manifest) = Dataset::load(data_dir).with_context(|| {
         format!("run `cargo run --release --example encoder_dataset -- --recipe <this recipe>` first (no dataset in {data_dir})")
     })?;
+    let want = recipe.camera().width as usize;
+    anyhow::ensure!(
+        ds.image_size == want,
+        "the dataset in {data_dir} is {0} × {0} px, the recipe's image_size is {want}: render it again with `encoder_dataset --recipe <this recipe>` (or give the recipe its own `data` directory)",
+        ds.image_size
+    );
     let enc_cfg = EncoderConfig {
         image_size: ds.image_size,
         ..enc_default

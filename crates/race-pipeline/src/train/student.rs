@@ -188,7 +188,10 @@ pub fn setup(recipe: &StudentRecipe, registry: &Registry) -> Result<StudentSetup
     // from the first round on.
     env.init.along_track_prob = 0.5;
     env.disturbances.state_noise_std = recipe.state_noise;
+    // The camera renders at the encoder's input size.
+    env.camera = gate_render::CameraConfig::square(encoder.config().image_size as u32);
     let mut eval = EvalConfig::for_track(track.clone());
+    eval.env.camera = env.camera;
     eval.seed = recipe.seed + 1000;
     let probes = match recipe.select {
         Select::Robust => probe_configs(&eval, recipe.hue_probe, recipe.box_placements),
@@ -237,7 +240,10 @@ pub fn train(
     };
     let mut student = VisionStudent::new(tcn, encoder)?;
     let mut dagger = Dagger::new(&student, s.dagger.clone(), s.env.clone(), recipe.seed)?;
-    let mut renderer = Renderer::new(RendererConfig::default())?;
+    let mut renderer = Renderer::new(RendererConfig {
+        camera: s.env.camera,
+        ..Default::default()
+    })?;
     let mut log = super::create_log(csv)?;
     writeln!(
         log,
@@ -414,6 +420,7 @@ pub fn augmented_view_probes(
     let encoder = Encoder::load(&s.encoder_path)
         .with_context(|| format!("loading the encoder {}", s.encoder_path.display()))?;
     let mut student = VisionStudent::new(tcn, encoder)?;
+    crate::models::ensure_camera(renderer, &s.eval.env.camera)?;
     augmented_probe_configs(&s.eval)
         .iter()
         .map(|p| {
@@ -502,6 +509,7 @@ pub fn average_saved_rounds(
     let encoder = Encoder::load(&s.encoder_path)
         .with_context(|| format!("loading the encoder {}", s.encoder_path.display()))?;
     let mut student = VisionStudent::new(tcn, encoder)?;
+    crate::models::ensure_camera(renderer, &s.eval.env.camera)?;
     let report = evaluate_with_renderer(&mut student, &s.eval, Some(&mut *renderer))?;
     card.evaluation = Some(report);
     card.probes.clear();
