@@ -1,8 +1,9 @@
 //! End to end, vision in the loop: the default students shipped in
 //! `models/` (the paper's protocol, trained by the `train_student` example
-//! from `configs/recipes/student-<track>-unseen.toml`, or an ensemble of
-//! its seeds from `student-<track>-unseen-ensemble.toml` where the registry
-//! names one) load with the encoder their manifests name and race their tracks from the camera and partial state
+//! from `configs/recipes/student-<track>-unseen[-96].toml`, or an ensemble
+//! of its seeds from `student-<track>-unseen[-96]-ensemble.toml` where the
+//! registry names one) load with the encoder their manifests name and race
+//! their tracks from the camera (at that encoder's image size) and partial state
 //! under the evaluation protocol (start jitter ±0.1 m, lavapipe rendering
 //! every control step) with a lap time within 3 % of their teacher's (the
 //! one their manifest names): circle in every one of 5 episodes, figure8 and Split-S
@@ -24,7 +25,13 @@ fn check(track: Track, episodes: usize, min_successes: usize) {
     let mut student = loaded.student;
     let mut cfg = EvalConfig::for_track(track.clone());
     cfg.episodes = episodes;
-    let mut renderer = Renderer::new(RendererConfig::default()).expect("renderer (lavapipe)");
+    // At the camera of the student's encoder (figure8's reads 96 × 96 px).
+    cfg.env.camera = student.camera();
+    let mut renderer = Renderer::new(RendererConfig {
+        camera: cfg.env.camera,
+        ..Default::default()
+    })
+    .expect("renderer (lavapipe)");
     let report = evaluate_with_renderer(&mut student, &cfg, Some(&mut renderer)).expect("student");
     assert!(
         report.successes >= min_successes,

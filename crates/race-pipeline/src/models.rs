@@ -425,10 +425,22 @@ mod tests {
     fn the_shipped_students_load_with_their_parents() {
         let r = Registry::shipped().unwrap();
         for track in ["circle", "figure8", "splits"] {
-            // The default saw no test disturbance: the clean-image encoder.
+            // The default saw no test disturbance: a clean-image encoder
+            // (figure8's at 96 × 96 px).
             let s = shipped_student(&r, track).unwrap().unwrap();
             assert!(s.encoder_path.is_file());
-            assert_eq!(s.encoder_path, r.resolve("encoder"), "{}", s.describe());
+            let clean = if track == "figure8" {
+                "encoder-96-s1"
+            } else {
+                "encoder"
+            };
+            assert_eq!(s.encoder_path, r.resolve(clean), "{}", s.describe());
+            let crate::card::CardDetails::Encoder(d) =
+                ModelCard::read(&s.encoder_path).unwrap().details
+            else {
+                panic!("{}: not an encoder card", s.encoder_path.display())
+            };
+            assert_eq!(d.dataset.distractor_prob, 0.0, "{}", s.describe());
             let exposure = s.card.training_exposure();
             assert!(
                 exposure.contains("visual disturbances unseen"),

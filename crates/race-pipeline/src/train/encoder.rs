@@ -362,6 +362,7 @@ mod tests {
             }
             n += 1;
         }
-        assert_eq!(n, 3);
+        // encoder, encoder-dist, encoder-nobyol, encoder-96-s1.
+        assert_eq!(n, 4);
     }
 }

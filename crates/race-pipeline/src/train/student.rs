@@ -930,10 +930,11 @@ mod tests {
             }
             n += 1;
         }
-        assert!(ensembles <= 3, "{ensembles} ensembles");
-        // Two per track, the paper's protocol and disturbances seen, and the
-        // single students that the ensembles' first members are.
-        assert_eq!(n, 6 + ensembles);
+        assert!(ensembles <= 4, "{ensembles} ensembles");
+        // Per track the disturbances-seen student, and per ensemble (a
+        // paper-protocol default, or figure8's previous 64-px one) the
+        // ensemble and the single student its first member is.
+        assert_eq!(n, 3 + 2 * ensembles);
     }
 
     /// `select = augmented` probes the clean scene (no test disturbance)
