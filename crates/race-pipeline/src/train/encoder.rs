@@ -350,8 +350,16 @@ mod tests {
                 match recipe.flight_teacher(track) {
                     Some(t) => {
                         let p = r.resolve(t);
+                        // A dataset records its flight teacher as the path it
+                        // was given: a registered name, `models/<name>`, or
+                        // an absolute path into the checkout it was built in.
+                        let reference = recorded.strip_prefix("teacher ").unwrap_or("");
+                        let reference = match reference.rfind("/models/") {
+                            Some(i) if Path::new(reference).is_absolute() => &reference[i + 1..],
+                            _ => reference,
+                        };
                         assert!(
-                            recorded.starts_with("teacher ") && r.resolve(&recorded[8..]) == p,
+                            recorded.starts_with("teacher ") && r.resolve(reference) == p,
                             "{}: {track}: {recorded} vs {}",
                             e.name,
                             p.display()
