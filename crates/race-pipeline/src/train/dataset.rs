@@ -109,7 +109,12 @@ pub fn generate(
             0.5,
             &[0.0, 0.15, 0.3],
         )?;
-        let source = format!("{name}: {}", sampler.source);
+        // The teacher as the recipe names it (a registered name or a path
+        // relative to the repository), not the resolved path of this machine.
+        let source = match recipe.flight_teacher(name) {
+            Some(t) => format!("{name}: teacher {t}"),
+            None => format!("{name}: {}", sampler.source),
+        };
         bar.println(&source);
         sources.push(source);
         let mut made = 0;
@@ -256,5 +261,39 @@ fn draw_box(img: &mut [u8], size: usize, b: [f32; 4]) {
     for y in y0..=y1 {
         put(x0, y);
         put(x1, y);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recipe::{EncoderOverrides, load};
+
+    /// The manifest names each track's flight teacher as the recipe does
+    /// (a registered name), never the path it resolved to on this machine.
+    #[test]
+    fn the_manifest_records_the_flight_teachers_as_the_recipe_names_them() {
+        let r = Registry::shipped().unwrap();
+        let entry = r.get("encoder").unwrap();
+        let mut recipe: EncoderRecipe =
+            load(&r.recipe(entry), &EncoderOverrides::default()).unwrap();
+        recipe.images = 12;
+        let dir = std::env::temp_dir().join(format!("vr-dataset-{}", std::process::id()));
+        let m = generate(&recipe, &r, &dir, None).unwrap();
+        std::fs::remove_dir_all(&dir).ok();
+        assert_eq!(m.count, 12);
+        let expected: Vec<String> = ["circle", "figure8", "splits"]
+            .iter()
+            .map(|t| match recipe.flight_teacher(t) {
+                Some(name) => format!("{t}: teacher {name}"),
+                None => format!("{t}: baseline controller"),
+            })
+            .collect();
+        assert_eq!(m.source, expected.join("; "));
+        assert!(
+            !m.source.contains(r.root().to_str().unwrap()),
+            "{}",
+            m.source
+        );
     }
 }

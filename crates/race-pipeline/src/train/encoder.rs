@@ -350,9 +350,10 @@ mod tests {
                 match recipe.flight_teacher(track) {
                     Some(t) => {
                         let p = r.resolve(t);
-                        // A dataset records its flight teacher as the path it
-                        // was given: a registered name, `models/<name>`, or
-                        // an absolute path into the checkout it was built in.
+                        // A dataset records its flight teacher as the recipe
+                        // names it (a registered name or `models/<name>`);
+                        // datasets built by earlier code recorded the
+                        // absolute path into the checkout they were built in.
                         let reference = recorded.strip_prefix("teacher ").unwrap_or("");
                         let reference = match reference.rfind("/models/") {
                             Some(i) if Path::new(reference).is_absolute() => &reference[i + 1..],
