@@ -426,10 +426,10 @@ mod tests {
         let r = Registry::shipped().unwrap();
         for track in ["circle", "figure8", "splits"] {
             // The default saw no test disturbance: a clean-image encoder
-            // (figure8's at 96 × 96 px).
+            // (circle's and figure8's at 96 × 96 px).
             let s = shipped_student(&r, track).unwrap().unwrap();
             assert!(s.encoder_path.is_file());
-            let clean = if track == "figure8" {
+            let clean = if track != "splits" {
                 "encoder-96-s1"
             } else {
                 "encoder"
