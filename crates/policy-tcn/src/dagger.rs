@@ -918,7 +918,6 @@ impl Dagger {
         }
     }
 
-    /// A standard normal draw (Box–Muller).
     /// The scene and image settings of a new period, and whether it is
     /// disturbed ([`SceneRandomization`]).
     fn draw_scene(
