@@ -425,16 +425,16 @@ mod tests {
     fn the_shipped_students_load_with_their_parents() {
         let r = Registry::shipped().unwrap();
         for track in ["circle", "figure8", "splits"] {
-            // The default saw no test disturbance: a clean-image encoder
-            // (circle's and figure8's at 96 × 96 px).
+            // The default saw no test disturbance: the clean-image encoder
+            // at 96 × 96 px.
             let s = shipped_student(&r, track).unwrap().unwrap();
             assert!(s.encoder_path.is_file());
-            let clean = if track != "splits" {
-                "encoder-96-s1"
-            } else {
-                "encoder"
-            };
-            assert_eq!(s.encoder_path, r.resolve(clean), "{}", s.describe());
+            assert_eq!(
+                s.encoder_path,
+                r.resolve("encoder-96-s1"),
+                "{}",
+                s.describe()
+            );
             let crate::card::CardDetails::Encoder(d) =
                 ModelCard::read(&s.encoder_path).unwrap().details
             else {

@@ -930,10 +930,10 @@ mod tests {
             }
             n += 1;
         }
-        assert!(ensembles <= 5, "{ensembles} ensembles");
+        assert!(ensembles <= 6, "{ensembles} ensembles");
         // Per track the disturbances-seen student, and per ensemble (a
-        // paper-protocol default, or circle's and figure8's previous 64-px
-        // ones) the ensemble and the single student its first member is.
+        // paper-protocol default, or a track's previous 64-px one) the
+        // ensemble and the single student its first member is.
         assert_eq!(n, 3 + 2 * ensembles);
     }
 
