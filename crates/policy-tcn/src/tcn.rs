@@ -16,7 +16,7 @@
 
 use std::path::Path;
 
-use candle_core::{DType, Device, Module, Tensor, Var};
+use candle_core::{CpuStorage, CustomOp1, DType, Device, Layout, Module, Shape, Tensor, Var};
 use candle_nn::{Linear, VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
@@ -158,9 +158,23 @@ impl CausalConv {
         })
     }
 
-    /// `[T, B, C_in]` (contiguous) → `[T, B, C_out]`.
+    /// `[T, B, C_in]` (contiguous) → `[T, B, C_out]`, every step (the
+    /// network itself calls [`CausalConv::forward_at`]).
+    #[cfg(test)]
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (t, b, c_in) = x.dims3()?;
+        let t = x.dim(0)?;
+        let all: Vec<usize> = (0..t).collect();
+        self.forward_at(x, &all, &all)
+    }
+
+    /// The outputs at the steps `out` only, from an input that holds the
+    /// steps `have` (both ascending; `have` must hold every step ≥ 0 that
+    /// the outputs read): `[|have|, B, C_in]` → `[|out|, B, C_out]`. Each
+    /// tap's rows are one contiguous slice where the steps it reads are
+    /// consecutive (always, when `have` and `out` are every step), else a
+    /// gather.
+    fn forward_at(&self, x: &Tensor, have: &[usize], out: &[usize]) -> Result<Tensor> {
+        let (_, b, c_in) = x.dims3()?;
         let c_out = self.weight.dim(0)?;
         let pad = (self.k - 1) * self.dilation;
         let xp = if pad > 0 {
@@ -170,12 +184,99 @@ impl CausalConv {
         };
         let mut y = self.bias.reshape((1, c_out))?;
         for j in 0..self.k {
-            let view = xp.narrow(0, j * self.dilation, t)?.reshape((t * b, c_in))?;
+            let back = (self.k - 1 - j) * self.dilation;
+            let rows = out
+                .iter()
+                .map(|&t| padded_row(have, pad, t as isize - back as isize))
+                .collect::<Result<Vec<_>>>()?;
+            let view = gather_rows(&xp, &rows)?.reshape((out.len() * b, c_in))?;
             let wj = self.weight.narrow(2, j, 1)?.squeeze(2)?.t()?;
-            y = view.matmul(&wj)?.broadcast_add(&y)?;
+            let tap = if x.track_op() {
+                view.matmul(&wj)?
+            } else {
+                wj.contiguous()?.apply_op1(ConstLhsMatmul(view))?
+            };
+            y = tap.broadcast_add(&y)?;
         }
-        Ok(y.reshape((t, b, c_out))?)
+        Ok(y.reshape((out.len(), b, c_out))?)
     }
+}
+
+/// `x · W` for an `x` that needs no gradient (the network's input, as a
+/// custom op on `W`). Candle's matmul backward computes the gradients of
+/// both operands; the input's, thrown away, was a quarter of the
+/// multiply-adds of a training step of the default student.
+struct ConstLhsMatmul(Tensor);
+
+impl CustomOp1 for ConstLhsMatmul {
+    fn name(&self) -> &'static str {
+        "const-lhs-matmul"
+    }
+
+    fn cpu_fwd(
+        &self,
+        storage: &CpuStorage,
+        layout: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let msg = |m: &str| candle_core::Error::Msg(format!("const-lhs-matmul: {m}"));
+        let (start, end) = layout
+            .contiguous_offsets()
+            .ok_or_else(|| msg("the weight must be contiguous"))?;
+        let CpuStorage::F32(w) = storage else {
+            return Err(msg("the weight must be f32"));
+        };
+        let w = Tensor::from_slice(&w[start..end], layout.shape(), &Device::Cpu)?;
+        let y = self.0.matmul(&w)?;
+        let shape = y.shape().clone();
+        Ok((CpuStorage::F32(y.flatten_all()?.to_vec1()?), shape))
+    }
+
+    fn bwd(
+        &self,
+        _w: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<Option<Tensor>> {
+        Ok(Some(self.0.t()?.matmul(grad)?))
+    }
+}
+
+/// The row of step `t` in an input holding the steps `have` behind `pad`
+/// zero rows: steps before the first are zero rows, `pad + t` (`t` ≥ −pad).
+fn padded_row(have: &[usize], pad: usize, t: isize) -> Result<usize> {
+    if t < 0 {
+        return usize::try_from(pad as isize + t).map_err(|_| {
+            PolicyError::Config(format!("causal conv: step {t} before the padding of {pad}"))
+        });
+    }
+    have.binary_search(&(t as usize))
+        .map(|i| pad + i)
+        .map_err(|_| PolicyError::Config(format!("causal conv: step {t} not among the input's")))
+}
+
+/// The rows `rows` of `x` along dimension 0: a slice when they are
+/// consecutive, else an `index_select` copy.
+fn gather_rows(x: &Tensor, rows: &[usize]) -> Result<Tensor> {
+    let first = rows.first().copied().unwrap_or(0);
+    if rows.iter().enumerate().all(|(i, &r)| r == first + i) {
+        return Ok(x.narrow(0, first, rows.len())?);
+    }
+    let idx: Vec<u32> = rows.iter().map(|&r| r as u32).collect();
+    let idx = Tensor::from_vec(idx, rows.len(), x.device())?;
+    Ok(x.index_select(&idx, 0)?.contiguous()?)
+}
+
+/// The steps `[t − m·d, m < k]` ≥ 0 that a causal convolution's outputs at
+/// `out` read, ascending, merged with `keep`.
+fn read_steps(out: &[usize], k: usize, d: usize, keep: &[usize]) -> Vec<usize> {
+    let mut s: Vec<usize> = out
+        .iter()
+        .flat_map(|&t| (0..k).filter_map(move |m| t.checked_sub(m * d)))
+        .chain(keep.iter().copied())
+        .collect();
+    s.sort_unstable();
+    s.dedup();
+    s
 }
 
 #[derive(Clone, Debug)]
@@ -304,43 +405,82 @@ impl TcnStudent {
     /// Runs the network on normalised windows `[B, H, C]`; also returns the
     /// TCN features of every step `[B, channels, H]` (for tests of causality).
     pub fn forward_all(&self, x: &Tensor) -> Result<(StudentOutput, Tensor)> {
+        let h = x.dims3()?.1;
+        let all: Vec<usize> = (0..h).collect();
+        let (out, y) = self.run(x, &all)?;
+        Ok((out, y.permute((1, 2, 0))?))
+    }
+
+    /// Runs the network on normalised windows `[B, H, C]`.
+    ///
+    /// Only the steps the last one reads are computed: with the default
+    /// dilations 1, 2, 4 at H = 16 the last block's outputs at 1 step of 16,
+    /// its first convolution at 3, the middle block at 4 and 8, the first
+    /// block's second convolution at 8; the same action as
+    /// [`TcnStudent::forward_all`] for about half the multiply-adds.
+    pub fn forward(&self, x: &Tensor) -> Result<StudentOutput> {
+        let h = x.dims3()?.1;
+        Ok(self.run(x, &[h.saturating_sub(1)])?.0)
+    }
+
+    /// The network with the last block's outputs at the steps `wanted`
+    /// (ascending, ending at the last step); also returns those features,
+    /// `[|wanted|, B, channels]`.
+    fn run(&self, x: &Tensor, wanted: &[usize]) -> Result<(StudentOutput, Tensor)> {
         let (_, h, c) = x.dims3()?;
-        if c != self.cfg.input_dim() {
+        if h == 0 || c != self.cfg.input_dim() {
             return Err(PolicyError::Shape {
                 what: "student input".into(),
                 expected: format!(
-                    "{} floats per step (embedding {} + state {})",
+                    "at least one step of {} floats (embedding {} + state {})",
                     self.cfg.input_dim(),
                     self.cfg.embedding_dim,
                     self.cfg.state_dim
                 ),
-                got: format!("{c}"),
+                got: format!("{h} steps of {c}"),
             });
         }
-        // Time-major inside: every causal shift is a contiguous slice.
-        let mut y = x.transpose(0, 1)?.contiguous()?;
-        for b in &self.blocks {
+        // The steps each block's convolutions are computed at, last block
+        // first: the second convolution at what the next block reads, the
+        // first at what the second reads, the block's input at what the
+        // first and the residual read.
+        let k = self.cfg.kernel_size;
+        let mut plan = Vec::with_capacity(self.blocks.len());
+        let mut need = wanted.to_vec();
+        for &d in self.cfg.dilations.iter().rev() {
+            let mid = read_steps(&need, k, d, &[]);
+            let input = read_steps(&mid, k, d, &need);
+            plan.push((input.clone(), mid, need));
+            need = input;
+        }
+        plan.reverse();
+        // Time-major inside: every causal shift of a full window is a
+        // contiguous slice.
+        let x = x.transpose(0, 1)?.contiguous()?;
+        let mut y = gather_rows(&x, &need)?;
+        for (b, (have, mid, out)) in self.blocks.iter().zip(&plan) {
             let r = match &b.proj {
-                Some(p) => p.forward(&y)?,
-                None => y.clone(),
+                Some(p) => p.forward_at(&y, have, out)?,
+                None => {
+                    let rows = out
+                        .iter()
+                        .map(|&t| padded_row(have, 0, t as isize))
+                        .collect::<Result<Vec<_>>>()?;
+                    gather_rows(&y, &rows)?
+                }
             };
-            let z = b.conv1.forward(&y)?.relu()?;
-            let z = b.conv2.forward(&z)?.relu()?;
+            let z = b.conv1.forward_at(&y, have, mid)?.relu()?;
+            let z = b.conv2.forward_at(&z, mid, out)?.relu()?;
             y = (z + r)?.relu()?;
         }
-        let last = y.narrow(0, h - 1, 1)?.squeeze(0)?;
+        let last = y.narrow(0, y.dim(0)? - 1, 1)?.squeeze(0)?;
         let latent = self.to_latent.forward(&last)?;
         let mut a = latent.clone();
         for l in &self.head {
             a = l.forward(&a)?.relu()?;
         }
         let action = self.head_out.forward(&a)?;
-        Ok((StudentOutput { latent, action }, y.permute((1, 2, 0))?))
-    }
-
-    /// Runs the network on normalised windows `[B, H, C]`.
-    pub fn forward(&self, x: &Tensor) -> Result<StudentOutput> {
-        Ok(self.forward_all(x)?.0)
+        Ok((StudentOutput { latent, action }, y))
     }
 
     /// Saves the model to `path` as one unit (weights, normalisation and
@@ -589,6 +729,87 @@ mod tests {
         .expect("other");
         assert!(TcnStudent::average(&[&a, &other]).is_err());
         assert!(TcnStudent::average(&[]).is_err());
+    }
+
+    /// The forward pass that computes only the steps the last one reads
+    /// gives the action, latent and weight gradients of the full pass at
+    /// the last step, for dilations whose reads leave steps out, fill every
+    /// step, and reach before the window.
+    #[test]
+    fn pruned_forward_matches_the_full_pass() {
+        for (dilations, history) in [
+            (vec![1, 2, 4], 16),
+            (vec![1, 2, 4], 5),
+            (vec![2, 3], 9),
+            (vec![1], 1),
+        ] {
+            let cfg = TcnConfig {
+                dilations: dilations.clone(),
+                history,
+                ..small()
+            };
+            let m = TcnStudent::new(cfg.clone(), 3).expect("student");
+            let x = ramp((2, history, cfg.input_dim()));
+            let (full, features) = m.forward_all(&x).expect("full");
+            assert_eq!(features.dims(), &[2, cfg.channels, history]);
+            let pruned = m.forward(&x).expect("pruned");
+            let max_diff = |a: &Tensor, b: &Tensor| -> f32 {
+                (a - b)
+                    .and_then(|e| e.abs())
+                    .and_then(|e| e.max_all())
+                    .and_then(|e| e.to_scalar::<f32>())
+                    .expect("diff")
+            };
+            for (name, a, b) in [
+                ("action", &full.action, &pruned.action),
+                ("latent", &full.latent, &pruned.latent),
+            ] {
+                let d = max_diff(a, b);
+                assert!(
+                    d < 1e-6,
+                    "{dilations:?}, H {history}: {name} differs by {d}"
+                );
+            }
+            let loss = |o: &StudentOutput| {
+                (o.action.sqr().and_then(|a| a.sum_all()))
+                    .and_then(|a| a + o.latent.sqr()?.sum_all()?)
+                    .expect("loss")
+            };
+            let (gf, gp) = (
+                loss(&full).backward().expect("full grads"),
+                loss(&pruned).backward().expect("pruned grads"),
+            );
+            let mut compared = 0;
+            for v in m.vars() {
+                let (a, b) = (
+                    gf.get(v.as_tensor()).expect("full grad"),
+                    gp.get(v.as_tensor()).expect("pruned grad"),
+                );
+                let scale = a
+                    .abs()
+                    .and_then(|e| e.max_all())
+                    .and_then(|e| e.to_scalar::<f32>())
+                    .expect("scale");
+                let d = max_diff(a, b);
+                assert!(
+                    d <= 1e-5 * (1.0 + scale),
+                    "{dilations:?}, H {history}: a gradient differs by {d} (scale {scale})"
+                );
+                compared += 1;
+            }
+            assert_eq!(compared, m.vars().len());
+        }
+    }
+
+    /// The steps a causal convolution reads: dilated taps back from each
+    /// output, none before the window, merged with the kept steps.
+    #[test]
+    fn read_steps_are_the_dilated_taps() {
+        assert_eq!(read_steps(&[15], 3, 4, &[]), vec![7, 11, 15]);
+        assert_eq!(read_steps(&[7, 11, 15], 3, 4, &[15]), vec![3, 7, 11, 15]);
+        assert_eq!(read_steps(&[1, 3], 3, 2, &[]), vec![1, 3]);
+        assert_eq!(read_steps(&[4], 3, 2, &[]), vec![0, 2, 4]);
+        assert_eq!(read_steps(&[2], 2, 1, &[0]), vec![0, 1, 2]);
     }
 
     /// A convolution with weights drawn from a fixed seed.
