@@ -930,9 +930,9 @@ mod tests {
             }
             n += 1;
         }
-        assert!(ensembles <= 6, "{ensembles} ensembles");
+        assert!(ensembles <= 7, "{ensembles} ensembles");
         // Per track the disturbances-seen student, and per ensemble (a
-        // paper-protocol default, or a track's previous 64-px one) the
+        // paper-protocol default, or one a track's default replaced) the
         // ensemble and the single student its first member is.
         assert_eq!(n, 3 + 2 * ensembles);
     }
