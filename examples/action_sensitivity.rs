@@ -58,7 +58,8 @@ struct Cli {
     /// Episodes (`reproduce`'s 10 per run).
     #[arg(long, default_value_t = 10)]
     episodes: usize,
-    /// First env seed and placement offset (`reproduce`'s 0).
+    /// First env seed and placement offset (`reproduce --seed`; by default the
+    /// selection draw 0, not the held-out tables' draw).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Steps at most (50 Hz).

@@ -70,7 +70,8 @@ struct Cli {
     /// Only this run of the tables instead of all of them.
     #[arg(long)]
     placement: Option<u64>,
-    /// First env seed and placement offset (`reproduce --seed`).
+    /// First env seed and placement offset (`reproduce --seed`; by default the
+    /// selection draw 0, not the held-out tables' draw).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Episodes (`reproduce`'s 10 per run).

@@ -49,7 +49,8 @@ struct Cli {
     /// Episodes per placement (`reproduce`'s 10).
     #[arg(long, default_value_t = 10)]
     episodes: usize,
-    /// First env seed and placement offset (`reproduce`'s 0).
+    /// First env seed and placement offset (`reproduce --seed`; by default the
+    /// selection draw 0, not the held-out tables' draw).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// The state-based policy to fly (a registered name or a checkpoint;

@@ -36,7 +36,8 @@ struct Cli {
     /// Placements (`reproduce --placements`).
     #[arg(long, default_value_t = 8)]
     placements: u64,
-    /// Placement offset (`reproduce --seed`).
+    /// Placement offset (`reproduce --seed`; by default the selection draw 0,
+    /// not the held-out tables' draw).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Output directory.

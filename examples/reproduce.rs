@@ -34,8 +34,10 @@ struct Cli {
     /// Tracks, comma-separated (built-in names or TOML files).
     #[arg(long, value_delimiter = ',', default_value = "circle,figure8,splits")]
     tracks: Vec<String>,
-    /// First env seed of every cell, and offset of the distractor placements.
-    #[arg(long, default_value_t = 0)]
+    /// First env seed of every cell, and offset of the distractor placements:
+    /// the held-out draw by default; compare candidates on the selection
+    /// draws 0, 250, 500, 750 instead.
+    #[arg(long, default_value_t = race_pipeline::tables::TABLES_DRAW)]
     seed: u64,
     /// Runs pooled per Table II and III cell (distractor placements, noise seeds).
     #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..))]

@@ -21,9 +21,11 @@
 //! each with its own start-jitter and noise seeds and, in a distractor cell,
 //! its own placement of the distractors — and reported as the pooled
 //! success rate with its 95 % Wilson interval and the worst run. No seed is
-//! one model selection used: the runs' env seeds stay below
+//! one a training run's round selection used: the runs' env seeds stay below
 //! [`SELECTION_SEEDS`], and the distractor placements start at
-//! [`HELD_OUT_PLACEMENTS`]. Each cell is marked against the paper's value
+//! [`HELD_OUT_PLACEMENTS`]. The default draw, [`TABLES_DRAW`], is held out
+//! from the choice between students and recipes too: candidates are
+//! compared on the [`SELECTION_DRAWS`]. Each cell is marked against the paper's value
 //! (its Tables I–III, Flightmare, ten episodes): the target is 0.95 where
 //! the paper reports 1.0, the paper's value elsewhere. A track without a
 //! shipped student gets "no student" cells; nothing of ours is filled in by
@@ -71,6 +73,12 @@ use crate::registry::{Registry, StudentSet};
 struct TrackResults {
     /// The rendering device (`race_pipeline::manifest::renderer_label`).
     renderer: String,
+    /// The draw flown (`reproduce --seed`): first env seed of every cell and
+    /// offset of its placements.
+    draw_seed: u64,
+    /// Whether that draw is held out or one students were chosen on
+    /// ([`draw_label`]).
+    draw: String,
     /// The student checkpoint evaluated, if any.
     student_path: Option<String>,
     /// Which students: `unseen` (the paper's protocol, the registry's
@@ -195,6 +203,29 @@ impl Cell {
                 ""
             }
         )
+    }
+}
+
+/// The draw the tables fly by default (`reproduce` without `--seed`): env
+/// seeds 850–929, placements 10850–10857. Fixed before it was first flown;
+/// no choice between students or recipes has looked at it.
+pub const TABLES_DRAW: u64 = 850;
+
+/// The draws candidate students and recipes are compared on
+/// (`reproduce --seed S`). Defaults before [`TABLES_DRAW`] were chosen on
+/// them, the first of them (seed 0) then the tables' own; a choice made
+/// on [`TABLES_DRAW`] would make it a selection draw too.
+pub const SELECTION_DRAWS: [u64; 4] = [0, 250, 500, 750];
+
+/// What the tables' header says of draw `seed`: held out, a selection
+/// draw, or neither.
+pub fn draw_label(seed: u64) -> &'static str {
+    if seed == TABLES_DRAW {
+        "the held-out draw, which no choice of student or recipe has looked at"
+    } else if SELECTION_DRAWS.contains(&seed) {
+        "a selection draw: students and recipes have been chosen on it"
+    } else {
+        "a draw that is neither the held-out one nor a selection draw"
     }
 }
 
@@ -441,6 +472,8 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
         };
         let mut res = TrackResults {
             renderer: renderer_label(&renderer),
+            draw_seed: seed,
+            draw: draw_label(seed).into(),
             time_optimal: Some(time_optimal_of(&track)?),
             student_set: if custom.is_some() {
                 "custom".into()
@@ -561,8 +594,9 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
     )?;
     writeln!(
         md,
-        "Each cell: success rate pooled over its runs [95 % Wilson interval] (worst run); ✗: below the paper's target (0.95 where the paper reports 1.0, the paper's value elsewhere). Run k flies env seeds {seed} + k · {episodes} on; a distractor cell places its distractors with seed {} + k, never a seed model selection used (its probes: 7 and 100–199; its evaluations: env seeds from {SELECTION_SEEDS}).\n",
-        HELD_OUT_PLACEMENTS + seed
+        "Each cell: success rate pooled over its runs [95 % Wilson interval] (worst run); ✗: below the paper's target (0.95 where the paper reports 1.0, the paper's value elsewhere). Run k flies env seeds {seed} + k · {episodes} on; a distractor cell places its distractors with seed {} + k, never a seed a training run's round selection used (its probes: 7 and 100–199; its evaluations: env seeds from {SELECTION_SEEDS}). Draw {seed}: {}.\n",
+        HELD_OUT_PLACEMENTS + seed,
+        draw_label(seed)
     )?;
     writeln!(md, "Students and what they saw in training:\n")?;
     for (name, r) in &all {
@@ -764,6 +798,33 @@ mod tests {
                 assert_ne!(starts[i], starts[j], "episodes {i} and {j}");
             }
         }
+    }
+
+    /// The held-out draw shares no env seed and no placement with any
+    /// selection draw (8 runs of 10 episodes each), stays below the training
+    /// runs' selection seeds, and the header names each draw for what it is.
+    #[test]
+    fn the_held_out_draw_shares_nothing_with_the_selection_draws() {
+        let (runs, episodes) = (8, 10);
+        let env = |d: u64| d..d + runs * episodes;
+        let placements = |d: u64| placement_seed(d, 0)..placement_seed(d, runs);
+        assert!(env(TABLES_DRAW).end <= SELECTION_SEEDS);
+        for d in SELECTION_DRAWS {
+            assert!(d != TABLES_DRAW);
+            let (a, b) = (env(TABLES_DRAW), env(d));
+            assert!(
+                a.end <= b.start || b.end <= a.start,
+                "env seeds of draw {d}"
+            );
+            let (a, b) = (placements(TABLES_DRAW), placements(d));
+            assert!(
+                a.end <= b.start || b.end <= a.start,
+                "placements of draw {d}"
+            );
+            assert!(draw_label(d).starts_with("a selection draw"));
+        }
+        assert!(draw_label(TABLES_DRAW).starts_with("the held-out draw"));
+        assert!(draw_label(100).starts_with("a draw that is neither"));
     }
 
     /// The two student sets never write the same files; a custom student
