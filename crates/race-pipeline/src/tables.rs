@@ -21,15 +21,15 @@
 //! each with its own start-jitter and noise seeds and, in a distractor cell,
 //! its own placement of the distractors — and reported as the pooled
 //! success rate with its 95 % Wilson interval and the worst run. No seed is
-//! one a training run's round selection used: the runs' env seeds stay below
-//! [`SELECTION_SEEDS`], and the distractor placements start at
+//! one a training run's round selection used: the runs' env seeds stay
+//! below [`SELECTION_SEEDS`], and the distractor placements start at
 //! [`HELD_OUT_PLACEMENTS`]. The default draw, [`TABLES_DRAW`], is held out
 //! from the choice between students and recipes too: candidates are
-//! compared on the [`SELECTION_DRAWS`]. Each cell is marked against the paper's value
-//! (its Tables I–III, Flightmare, ten episodes): the target is 0.95 where
-//! the paper reports 1.0, the paper's value elsewhere. A track without a
-//! shipped student gets "no student" cells; nothing of ours is filled in by
-//! hand. The tables' header names each student, its teacher (the one its
+//! compared on the [`SELECTION_DRAWS`]. Each cell is marked against the
+//! paper's value (its Tables I–III, Flightmare, ten episodes): the target
+//! is 0.95 where the paper reports 1.0, the paper's value elsewhere. A
+//! track without a shipped student gets "no student" cells; nothing of
+//! ours is filled in by hand. The tables' header names each student, its teacher (the one its
 //! card names, which Table I and the drift figure fly) and what of the
 //! tested disturbances it saw in training. `--quick`: 3 episodes per run,
 //! at most 2 runs per cell, one Table I seed, fewer noise and drift levels.
