@@ -595,7 +595,7 @@ pub fn run(cfg: &TablesConfig, registry: &Registry) -> Result<String> {
     writeln!(
         md,
         "Each cell: success rate pooled over its runs [95 % Wilson interval] (worst run); ✗: below the paper's target (0.95 where the paper reports 1.0, the paper's value elsewhere). Run k flies env seeds {seed} + k · {episodes} on; a distractor cell places its distractors with seed {} + k, never a seed a training run's round selection used (its probes: 7 and 100–199; its evaluations: env seeds from {SELECTION_SEEDS}). Draw {seed}: {}.\n",
-        HELD_OUT_PLACEMENTS + seed,
+        placement_seed(seed, 0),
         draw_label(seed)
     )?;
     writeln!(md, "Students and what they saw in training:\n")?;
