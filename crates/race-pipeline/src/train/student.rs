@@ -223,7 +223,10 @@ pub struct StudentOutcome {
 /// Runs DAgger from `recipe`, keeping the best round at `out` (weights +
 /// card) and per-round metrics in `csv`; with `rounds_dir`, every round's
 /// weights and card too, as `<rounds_dir>/round-<r>.safetensors` (to
-/// compare selection rules after the fact).
+/// compare selection rules after the fact). While the run lasts the best
+/// round so far is kept at [`partial_path`]`(out)`, moved to `out` only
+/// once every round has run: a checkpoint at `out` is a finished run, one
+/// an interrupted run left behind is not mistaken for it.
 pub fn train(
     recipe: &StudentRecipe,
     registry: &Registry,
@@ -266,6 +269,7 @@ pub fn train(
     let mut best: Option<(EvalReport, usize)> = None;
     let mut best_round = 0;
     let mut all = Vec::new();
+    let partial = partial_path(out);
     for r in 0..recipe.rounds {
         let st = dagger.round(&mut student, &teacher, &mut renderer)?;
         let report = evaluate_with_renderer(&mut student, &s.eval, Some(&mut renderer))?;
@@ -371,12 +375,16 @@ pub fn train(
             }
             if better {
                 best_round = r;
-                student.tcn.save_with_card(out, Some(&card))?;
+                student.tcn.save_with_card(&partial, Some(&card))?;
                 best = Some((report, probe_ok));
             }
         }
     }
     bar.finish();
+    if best.is_some() {
+        std::fs::rename(&partial, out)
+            .with_context(|| format!("moving {} to {}", partial.display(), out.display()))?;
+    }
     Ok(StudentOutcome {
         best: best.map(|(r, _)| r),
         best_round,
@@ -551,6 +559,20 @@ pub fn ensemble_member_path(
     out.with_file_name(name)
 }
 
+/// Where [`train`] keeps the best round while a run to `out` lasts:
+/// `<stem>.partial.<ext>` beside it.
+pub fn partial_path(out: &Path) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "student".into());
+    let name = match out.extension() {
+        Some(e) => format!("{stem}.partial.{}", e.to_string_lossy()),
+        None => format!("{stem}.partial"),
+    };
+    out.with_file_name(name)
+}
+
 /// Whether the checkpoint at `path` is the member `recipe` trains: its
 /// card records the recipe's DAgger and network settings and its seed.
 fn is_member_of(path: &Path, recipe: &StudentRecipe, registry: &Registry) -> Result<bool> {
@@ -577,7 +599,8 @@ fn is_member_of(path: &Path, recipe: &StudentRecipe, registry: &Registry) -> Res
 /// ensemble file `out` (`.toml`, [`crate::models::EnsembleFile`]) listing
 /// them, written as one unit. A member whose checkpoint already exists
 /// with the card of that seed and those settings is kept, not retrained
-/// (an interrupted ensemble resumes); one with another card is an error
+/// (an interrupted ensemble resumes; a member interrupted mid-run left
+/// only its [`partial_path`] and is trained again); one with another card is an error
 /// unless `force`. `--seed` cannot be overridden (the recipe lists the
 /// seeds). Returns the members' paths.
 pub fn train_ensemble(
@@ -668,6 +691,13 @@ pub fn train_ensemble(
                         member_file.display()
                     );
                 }
+            }
+            let partial = partial_path(&path);
+            if partial.exists() {
+                println!(
+                    "member {stem} seed {seed}: {} is an interrupted run's, retrained",
+                    partial.display()
+                );
             }
             println!("member {stem} seed {seed} -> {}", path.display());
             let rounds = rounds_dir.map(|d| {
@@ -798,6 +828,16 @@ mod tests {
         let e = train_ensemble(&file, &none, &r, &dir.join("ens.safetensors"), None, false)
             .unwrap_err();
         assert!(format!("{e:#}").contains(".toml"), "{e:#}");
+    }
+
+    /// A run in progress keeps its best round beside its output.
+    #[test]
+    fn a_run_in_progress_writes_beside_its_output() {
+        assert_eq!(
+            partial_path(Path::new("/x/student-splits.safetensors")),
+            Path::new("/x/student-splits.partial.safetensors")
+        );
+        assert_eq!(partial_path(Path::new("out")), Path::new("out.partial"));
     }
 
     /// Rounds sort by number (10 after 9), other files are skipped, and a
