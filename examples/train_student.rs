@@ -8,7 +8,9 @@
 //! its flag (`--help` lists them). The loop is
 //! `race_pipeline::train::student` (renderer in the loop, per-round
 //! evaluation and robustness probes; the kept round with its model card at
-//! `--out`, default `runs/<recipe>.safetensors`; CSV beside it). The
+//! `--out`, default `runs/<recipe>.safetensors`, once every round has run;
+//! the best round so far at `<out>.partial.safetensors` while it runs; CSV
+//! beside it). The
 //! shipped default recipes `student-<track>-unseen` keep every tested
 //! disturbance out of training and model selection, as in the paper; the
 //! recipes `student-<track>` show the student the test disturbances' kinds
@@ -18,7 +20,8 @@
 //! `race_pipeline::recipe::EnsembleRecipe`, e.g.
 //! `student-splits-unseen-ensemble`) trains one member per seed beside
 //! `--out` (default `runs/<recipe>.toml`), keeps members already trained
-//! with that card, and writes the ensemble file `--out` that `race` and
+//! with that card (an interrupted member, which left only its `.partial`
+//! checkpoint, is trained again), and writes the ensemble file `--out` that `race` and
 //! `reproduce` fly with the members' mean action.
 
 #[global_allocator]
