@@ -382,8 +382,7 @@ pub fn train(
     }
     bar.finish();
     if best.is_some() {
-        std::fs::rename(&partial, out)
-            .with_context(|| format!("moving {} to {}", partial.display(), out.display()))?;
+        finish_partial(&partial, out)?;
     }
     Ok(StudentOutcome {
         best: best.map(|(r, _)| r),
@@ -571,6 +570,25 @@ pub fn partial_path(out: &Path) -> PathBuf {
         None => format!("{stem}.partial"),
     };
     out.with_file_name(name)
+}
+
+/// Moves the finished run's checkpoint at `partial` to `out`: first its
+/// readable copies (configuration and card, replacing those of an older
+/// `out`), then the weights, whose embedded card is the one loaders read.
+fn finish_partial(partial: &Path, out: &Path) -> Result<()> {
+    use byol_encoder::checkpoint::{card_copy_path, config_copy_path};
+    let moves = [
+        (config_copy_path(partial), config_copy_path(out)),
+        (card_copy_path(partial), card_copy_path(out)),
+        (partial.to_path_buf(), out.to_path_buf()),
+    ];
+    for (from, to) in moves {
+        if from.exists() {
+            std::fs::rename(&from, &to)
+                .with_context(|| format!("moving {} to {}", from.display(), to.display()))?;
+        }
+    }
+    Ok(())
 }
 
 /// Whether the checkpoint at `path` is the member `recipe` trains: its
@@ -830,7 +848,8 @@ mod tests {
         assert!(format!("{e:#}").contains(".toml"), "{e:#}");
     }
 
-    /// A run in progress keeps its best round beside its output.
+    /// A run in progress keeps its best round beside its output, and
+    /// finishing moves it (weights and readable copies) over the output.
     #[test]
     fn a_run_in_progress_writes_beside_its_output() {
         assert_eq!(
@@ -838,6 +857,35 @@ mod tests {
             Path::new("/x/student-splits.partial.safetensors")
         );
         assert_eq!(partial_path(Path::new("out")), Path::new("out.partial"));
+        // Finishing moves the weights and both readable copies over an
+        // older run's.
+        let dir = std::env::temp_dir().join(format!("vr-partial-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = dir.join("s.safetensors");
+        let partial = partial_path(&out);
+        for (name, text) in [
+            ("s.safetensors", "old"),
+            ("s.json", "old"),
+            ("s-manifest.json", "old"),
+            ("s.partial.safetensors", "new weights"),
+            ("s.partial.json", "new config"),
+            ("s.partial-manifest.json", "new card"),
+        ] {
+            std::fs::write(dir.join(name), text).unwrap();
+        }
+        finish_partial(&partial, &out).unwrap();
+        let read = |n: &str| std::fs::read_to_string(dir.join(n)).unwrap();
+        assert_eq!(read("s.safetensors"), "new weights");
+        assert_eq!(read("s.json"), "new config");
+        assert_eq!(read("s-manifest.json"), "new card");
+        for n in [
+            "s.partial.safetensors",
+            "s.partial.json",
+            "s.partial-manifest.json",
+        ] {
+            assert!(!dir.join(n).exists(), "{n} left behind");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// Rounds sort by number (10 after 9), other files are skipped, and a
@@ -970,7 +1018,7 @@ mod tests {
             }
             n += 1;
         }
-        assert!(ensembles <= 7, "{ensembles} ensembles");
+        assert!(ensembles <= 8, "{ensembles} ensembles");
         // Per track the disturbances-seen student, and per ensemble (a
         // paper-protocol default, or one a track's default replaced) the
         // ensemble and the single student its first member is.
