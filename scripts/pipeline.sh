@@ -1,26 +1,39 @@
 #!/usr/bin/env bash
-# The whole pipeline for one track, from scratch: teacher (PPO), encoder
-# dataset, encoder (detection + BYOL), student (DAgger), then the race.
+# The whole pipeline for one track, from scratch, as the shipped default
+# student was made: teacher (PPO), encoder dataset, encoder (detection +
+# BYOL), the three-member student ensemble (DAgger), then the race.
 #
-#   bash scripts/pipeline.sh [track] [student rounds]    (default: circle 6)
+#   bash scripts/pipeline.sh [track] [train_student flags…]    (default: circle)
 #
-# Every stage runs from the shipped recipe of its model
-# (`configs/recipes/`), with the overrides below, and writes into
-# `runs/pipeline-<track>/` (gitignored), which starts empty: the student is
+# e.g. `bash scripts/pipeline.sh figure8 --grad-shards 2`. Every stage runs
+# the recipe of the track's shipped model (`configs/recipes/`):
+#
+#   circle   teacher-circle-racing-line
+#   figure8  teacher-figure8-racing-line
+#   splits   teacher-splits-racing-line, then teacher-splits-racing-line-ft
+#   all      encoder-96-s1 (dataset and training)
+#   circle   student-circle-unseen-96-noise-ensemble
+#   figure8  student-figure8-unseen-96-ensemble
+#   splits   student-splits-unseen-96-pm50-ensemble
+#
+# with one change: the stages read only what was trained here, in
+# `runs/pipeline-<track>/` (gitignored, emptied first). The student is
 # distilled from the teacher trained here and sees through the encoder
-# trained here, and nothing shipped is read or overwritten (the encoder
-# dataset flies the baseline controller on the tracks with no teacher
-# here). Prints and writes each stage's wall time to
-# `runs/pipeline-<track>/timing.json`. Stop other jobs first: the timing
+# trained here; the encoder dataset's rollouts on this track follow that
+# teacher, those on the other two tracks the baseline controller (the
+# shipped encoder's dataset flew the older gate-distance teachers of circle
+# and figure8). Nothing shipped is read or overwritten. Extra flags go to
+# `train_student` (every member). Prints and writes each stage's wall time
+# to `runs/pipeline-<track>/timing.json`. Stop other jobs first: the timing
 # is only meaningful on an otherwise idle machine.
 set -euo pipefail
 track="${1:-circle}"
-rounds="${2:-6}"
+shift || true
+student_flags=("$@")
 case "$track" in
-  # `--patience 20` stops 20 evaluations (1.6 M steps) after the last
-  # improvement once the teacher flies 10/10; every track uses the
-  # gate-distance progress.
-  circle|figure8|splits) teacher_flags=(--steps 15000000 --progress gate-distance --patience 20 --collision-margin 0) ;;
+  circle) teachers=(teacher-circle-racing-line); student=student-circle-unseen-96-noise-ensemble ;;
+  figure8) teachers=(teacher-figure8-racing-line); student=student-figure8-unseen-96-ensemble ;;
+  splits) teachers=(teacher-splits-racing-line teacher-splits-racing-line-ft); student=student-splits-unseen-96-pm50-ensemble ;;
   *) echo "unknown track '$track' (circle, figure8, splits)" >&2; exit 2 ;;
 esac
 
@@ -28,10 +41,10 @@ root="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$root"
 cargo build --release --examples
 rev="$(git rev-parse HEAD)"
+bin="${CARGO_TARGET_DIR:-$root/target}/release/examples"
 dir="$root/runs/pipeline-$track"
 rm -rf "$dir"
 mkdir -p "$dir"
-cd "$dir"
 
 stages=()
 stage() {
@@ -45,22 +58,32 @@ stage() {
   stages+=("\"$name\": $dt")
 }
 
-ex() { "$root/target/release/examples/$1" "${@:2}"; }
+ex() { "$bin/$1" "${@:2}"; }
 t_start=$SECONDS
-stage teacher ex train_teacher --recipe "teacher-$track" "${teacher_flags[@]}" --out "$dir/teacher.safetensors"
-stage dataset ex encoder_dataset --recipe encoder --data "$dir/data" --flight-teachers "$track=$dir/teacher.safetensors"
-stage encoder ex train_encoder --recipe encoder --data "$dir/data" --out "$dir/encoder.safetensors"
-stage student ex train_student --recipe "student-$track" --rounds "$rounds" \
-  --teacher "$dir/teacher.safetensors" --encoder "$dir/encoder.safetensors" --out "$dir/student.safetensors"
+# A fine-tuning recipe starts from the teacher of the stage before.
+init=()
+for t in "${teachers[@]}"; do
+  stage "$t" ex train_teacher --recipe "configs/recipes/$t.toml" "${init[@]}" --out "$dir/$t.safetensors"
+  init=(--init "$dir/$t.safetensors")
+done
+teacher="$dir/${teachers[-1]}.safetensors"
+stage dataset ex encoder_dataset --recipe configs/recipes/encoder-96-s1.toml --data "$dir/data" \
+  --flight-teachers "$track=$teacher"
+stage encoder ex train_encoder --recipe configs/recipes/encoder-96-s1.toml --data "$dir/data" \
+  --out "$dir/encoder.safetensors"
+stage student ex train_student --recipe "configs/recipes/$student.toml" \
+  --teacher "$teacher" --encoder "$dir/encoder.safetensors" --out "$dir/student.toml" \
+  "${student_flags[@]}"
 total=$((SECONDS - t_start))
-stage race ex race --track "$track" --weights "$dir/student.safetensors"
+stage race ex race --track "$track" --weights "$dir/student.toml"
 {
   echo "{"
   echo "  \"track\": \"$track\","
-  echo "  \"student_rounds\": $rounds,"
+  echo "  \"student_recipe\": \"$student\","
+  printf '  "student_flags": "%s",\n' "${student_flags[*]}"
   echo "  \"git_revision_at_start\": \"$rev\","
   for s in "${stages[@]}"; do echo "  $s,"; done
   echo "  \"total_to_student_s\": $total"
   echo "}"
-} > timing.json
-cat timing.json
+} > "$dir/timing.json"
+cat "$dir/timing.json"

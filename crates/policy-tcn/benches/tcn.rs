@@ -2,7 +2,8 @@
 //! per-control-step cost in the loop) and one training step of the
 //! imitation loss (forward, backward, AdamW) on a minibatch of 256, the
 //! cost that dominates a DAgger round (800 of them with the library's
-//! default, 1600 in `train_student`).
+//! default, 1600 in `train_student`), with candle's backward and with the
+//! minibatch's gradients in two slices side by side.
 //!
 //! `cargo bench -p policy-tcn --bench tcn`
 
@@ -17,7 +18,7 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use candle_core::Tensor;
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use policy_tcn::{TcnConfig, TcnStudent, imitation_loss};
+use policy_tcn::{TcnConfig, TcnStudent, imitation_grads, imitation_loss};
 
 fn windows(b: usize, cfg: &TcnConfig) -> Vec<f32> {
     (0..b * cfg.history * cfg.input_dim())
@@ -57,6 +58,14 @@ fn bench(c: &mut Criterion) {
             let out = tcn.forward(&x).expect("forward");
             let (loss, _, _) = imitation_loss(&out, &ya, &yl, 0.1).expect("loss");
             opt.backward_step(&loss).expect("step");
+        })
+    });
+    // The same step with the minibatch's gradients in two slices side by
+    // side (`imitation_grads`, DAgger's `grad_shards = 2`).
+    g.bench_function(format!("batch_{n}_2_slices"), |bch| {
+        bch.iter(|| {
+            let step = imitation_grads(&tcn, &x, &ya, &yl, 0.1, 2).expect("grads");
+            opt.step(&step.grads).expect("step");
         })
     });
     g.finish();

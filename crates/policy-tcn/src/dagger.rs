@@ -43,7 +43,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{PolicyError, Result};
 use crate::mlp::MlpActorCritic;
 use crate::student::VisionStudent;
-use crate::tcn::imitation_loss;
+use crate::tcn::{imitation_grads, imitation_loss};
 
 /// Settings of the distillation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -105,6 +105,17 @@ pub struct DaggerConfig {
     pub patch_mix: PatchMix,
     /// Embedding mixing of augmented episodes (default: off).
     pub embedding_mix: EmbeddingMix,
+    /// Slices of each minibatch whose gradients are computed side by side
+    /// ([`crate::imitation_grads`]; default: 1, candle's own backward). 2
+    /// makes an update about 1.6 times faster on two cores; the run then
+    /// differs from a one-slice run's in rounding, and from then on in its
+    /// bits, but not with the number of threads.
+    #[serde(skip_serializing_if = "is_one")]
+    pub grad_shards: usize,
+}
+
+fn is_one(v: &usize) -> bool {
+    *v == 1
 }
 
 /// Embedding mixing, mixup (Zhang et al. 2018) of the image embedding
@@ -431,6 +442,7 @@ impl Default for DaggerConfig {
             state_noise_max: 0.25,
             patch_mix: PatchMix::default(),
             embedding_mix: EmbeddingMix::default(),
+            grad_shards: 1,
         }
     }
 }
@@ -536,6 +548,12 @@ impl DaggerConfig {
             return Err(PolicyError::Config(
                 "DaggerConfig: envs, steps_per_round, batch and updates must be > 0".into(),
             ));
+        }
+        if self.grad_shards == 0 || self.grad_shards > self.batch {
+            return Err(PolicyError::Config(format!(
+                "DaggerConfig: grad_shards must be in 1..=batch ({}), got {}",
+                self.batch, self.grad_shards
+            )));
         }
         if !(self.takeover.is_finite() && self.takeover >= 0.0) {
             return Err(PolicyError::Config(format!(
@@ -866,24 +884,25 @@ impl Dagger {
             pos += chunk.len();
             let (x, ya, yl) = self.batch(chunk, h, c, l)?;
             let xt = student.tcn.normalized_windows(&x)?;
-            let out = student.tcn.forward(&xt)?;
-            let (loss, la, le) = imitation_loss(
-                &out,
+            let step = imitation_grads(
+                &student.tcn,
+                &xt,
                 &Tensor::from_vec(ya, (chunk.len(), ACTION_DIM), &dev)?,
                 &Tensor::from_vec(yl, (chunk.len(), l), &dev)?,
                 self.cfg.lambda,
+                self.cfg.grad_shards,
             )?;
-            let v = loss.to_scalar::<f32>()?;
+            let v = step.loss;
             if !v.is_finite() {
                 return Err(PolicyError::Config(format!(
                     "non-finite imitation loss {v} in round {}",
                     self.round
                 )));
             }
-            self.opt.backward_step(&loss)?;
+            self.opt.step(&step.grads)?;
             if u >= tail {
-                sa += la.to_scalar::<f32>()? as f64;
-                se += le.to_scalar::<f32>()? as f64;
+                sa += step.action_loss as f64;
+                se += step.latent_loss as f64;
                 k += 1;
             }
         }

@@ -15,4 +15,7 @@ pub use error::{PolicyError, Result};
 pub use mlp::{Activation, ActorCriticOutput, MlpActorCritic, MlpConfig};
 pub use normalizer::RunningNorm;
 pub use student::{AugmentedViews, VisionStudent};
-pub use tcn::{StepHistory, StudentOutput, TcnConfig, TcnStudent, imitation_loss};
+pub use tcn::{
+    ImitationGrads, StepHistory, StudentOutput, TcnConfig, TcnStudent, imitation_grads,
+    imitation_loss,
+};

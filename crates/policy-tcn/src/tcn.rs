@@ -592,6 +592,125 @@ pub fn imitation_loss(
     Ok((total, la, le))
 }
 
+/// The imitation loss of one minibatch with its gradients
+/// ([`imitation_grads`]).
+#[derive(Debug)]
+pub struct ImitationGrads {
+    /// The gradient of the batch's `L` with respect to every variable of
+    /// the student ([`TcnStudent::vars`]), for `Optimizer::step`.
+    pub grads: candle_core::backprop::GradStore,
+    /// `L = L_A + λ·L_E` of the batch.
+    pub loss: f32,
+    /// `L_A` of the batch.
+    pub action_loss: f32,
+    /// `L_E` of the batch.
+    pub latent_loss: f32,
+}
+
+/// The imitation loss of the minibatch `x` (normalised windows
+/// `[B, H, C]`, [`TcnStudent::normalized_windows`]) against the teacher's
+/// actions `[B, A]` and latents `[B, L]`, with its gradients, computed on
+/// `shards` contiguous slices of the batch at once (rayon) and combined
+/// into the batch's: `L = Σ_s (B_s / B)·L_s` and likewise the gradients,
+/// summed in slice order.
+///
+/// With `shards = 1` this is candle's `loss.backward()` of
+/// [`imitation_loss`], bit for bit. The student's small matrix products
+/// keep two cores busy poorly (a training step of the default student on
+/// a minibatch of 256 took 39 ms with candle's threads, 34 ms on one);
+/// two slices side by side took 25 ms on the 2-vCPU machine of the
+/// crate's README (`cargo bench -p policy-tcn --bench tcn`). The result
+/// differs from one slice's in rounding only (on that batch the largest
+/// difference was 5e-7 of the largest gradient) and does not depend on
+/// the number of threads: each slice's arithmetic is the same whichever
+/// thread runs it.
+pub fn imitation_grads(
+    tcn: &TcnStudent,
+    x: &Tensor,
+    teacher_action: &Tensor,
+    teacher_latent: &Tensor,
+    lambda: f64,
+    shards: usize,
+) -> Result<ImitationGrads> {
+    use rayon::prelude::*;
+    let b = x.dims3()?.0;
+    if shards == 0 {
+        return Err(PolicyError::Config(
+            "imitation_grads: shards must be at least 1".into(),
+        ));
+    }
+    let one = |x: &Tensor, ya: &Tensor, yl: &Tensor| -> Result<_> {
+        let out = tcn.forward(x)?;
+        let (loss, la, le) = imitation_loss(&out, ya, yl, lambda)?;
+        let grads = loss.backward()?;
+        Ok((
+            grads,
+            loss.to_scalar::<f32>()?,
+            la.to_scalar::<f32>()?,
+            le.to_scalar::<f32>()?,
+        ))
+    };
+    let shards = shards.min(b.max(1));
+    if shards == 1 {
+        let (grads, loss, action_loss, latent_loss) = one(x, teacher_action, teacher_latent)?;
+        return Ok(ImitationGrads {
+            grads,
+            loss,
+            action_loss,
+            latent_loss,
+        });
+    }
+    // Slice s holds ⌊B/S⌋ rows, one more for the first B mod S slices.
+    let (base, rem) = (b / shards, b % shards);
+    let spans: Vec<(usize, usize)> = (0..shards)
+        .map(|s| (s * base + s.min(rem), base + usize::from(s < rem)))
+        .collect();
+    let parts = spans
+        .par_iter()
+        .map(|&(start, len)| {
+            one(
+                &x.narrow(0, start, len)?,
+                &teacher_action.narrow(0, start, len)?,
+                &teacher_latent.narrow(0, start, len)?,
+            )
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let weights: Vec<f64> = spans
+        .iter()
+        .map(|&(_, len)| len as f64 / b as f64)
+        .collect();
+    let mut grads = candle_core::backprop::GradStore::default();
+    for var in tcn.vars() {
+        let mut sum: Option<Tensor> = None;
+        for (part, &w) in parts.iter().zip(&weights) {
+            let Some(g) = part.0.get(var.as_tensor()) else {
+                continue;
+            };
+            let g = (g * w)?;
+            sum = Some(match sum {
+                Some(acc) => (acc + g)?,
+                None => g,
+            });
+        }
+        if let Some(g) = sum {
+            grads.insert(var.as_tensor(), g);
+        }
+    }
+    let mean = |f: fn(&(candle_core::backprop::GradStore, f32, f32, f32)) -> f32| {
+        parts
+            .iter()
+            .zip(&weights)
+            .map(|(p, &w)| f(p) as f64 * w)
+            .sum::<f64>() as f32
+    };
+    Ok(ImitationGrads {
+        loss: mean(|p| p.1),
+        action_loss: mean(|p| p.2),
+        latent_loss: mean(|p| p.3),
+        grads,
+    })
+}
+
 /// Per-env histories of `[z, s̄]` steps, oldest first, at most `history`
 /// long; windows are zero-padded before the episode start.
 #[derive(Clone, Debug)]
@@ -684,6 +803,93 @@ mod tests {
             .flatten_all()
             .and_then(|t| t.to_vec1())
             .expect("values")
+    }
+
+    fn grads_of(m: &TcnStudent, g: &ImitationGrads) -> Vec<Vec<f32>> {
+        m.vars()
+            .iter()
+            .map(|v| {
+                g.grads
+                    .get(v.as_tensor())
+                    .expect("every variable has a gradient")
+                    .flatten_all()
+                    .and_then(|t| t.to_vec1())
+                    .expect("values")
+            })
+            .collect()
+    }
+
+    /// Sliced gradients are the whole batch's up to rounding (uneven
+    /// slices weighted by their size), one slice is candle's backward bit
+    /// for bit, and the result is the same on one thread as on two.
+    #[test]
+    fn sliced_gradients_match_the_whole_batch() {
+        let cfg = small();
+        let m = TcnStudent::new(cfg.clone(), 3).expect("student");
+        let b = 7;
+        let n = b * cfg.history * cfg.input_dim();
+        let x: Vec<f32> = (0..n)
+            .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+            .collect();
+        let x = Tensor::from_vec(x, (b, cfg.history, cfg.input_dim()), &Device::Cpu).expect("x");
+        let ya = Tensor::from_vec(
+            (0..b * 4).map(|i| (i as f32 * 0.3).sin()).collect(),
+            (b, 4),
+            &Device::Cpu,
+        )
+        .expect("ya");
+        let yl = Tensor::from_vec(
+            (0..b * 4).map(|i| (i as f32 * 0.7).cos()).collect(),
+            (b, 4),
+            &Device::Cpu,
+        )
+        .expect("yl");
+        let whole = imitation_grads(&m, &x, &ya, &yl, 0.1, 1).expect("whole");
+        let out = m.forward(&x).expect("forward");
+        let (loss, _, _) = imitation_loss(&out, &ya, &yl, 0.1).expect("loss");
+        let reference = loss.backward().expect("backward");
+        for v in m.vars() {
+            let a = whole.grads.get(v.as_tensor()).expect("grad");
+            let r = reference.get(v.as_tensor()).expect("grad");
+            let (a, r): (Vec<f32>, Vec<f32>) = (
+                a.flatten_all().and_then(|t| t.to_vec1()).expect("a"),
+                r.flatten_all().and_then(|t| t.to_vec1()).expect("r"),
+            );
+            assert_eq!(a, r, "one slice is candle's backward");
+        }
+        assert_eq!(whole.loss, loss.to_scalar::<f32>().expect("loss"));
+        let g_whole = grads_of(&m, &whole);
+        for shards in [2, 3, 7, 50] {
+            let sliced = imitation_grads(&m, &x, &ya, &yl, 0.1, shards).expect("sliced");
+            let close = |a: f32, b: f32| (a - b).abs() <= 1e-6 * b.abs().max(1.0);
+            assert!(close(sliced.loss, whole.loss), "{shards}: L");
+            assert!(
+                close(sliced.action_loss, whole.action_loss),
+                "{shards}: L_A"
+            );
+            assert!(
+                close(sliced.latent_loss, whole.latent_loss),
+                "{shards}: L_E"
+            );
+            let g = grads_of(&m, &sliced);
+            let scale = g_whole.iter().flatten().fold(0f32, |a, v| a.max(v.abs()));
+            assert!(scale > 0.0, "the gradients are not all zero");
+            for (gv, wv) in g.iter().zip(&g_whole) {
+                for (a, r) in gv.iter().zip(wv) {
+                    assert!((a - r).abs() <= 1e-5 * scale, "{shards} slices: {a} vs {r}");
+                }
+            }
+            let on = |threads: usize| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .expect("pool");
+                let g = pool.install(|| imitation_grads(&m, &x, &ya, &yl, 0.1, shards));
+                grads_of(&m, &g.expect("grads"))
+            };
+            assert_eq!(on(1), on(2), "{shards} slices: 1 thread vs 2");
+        }
+        assert!(imitation_grads(&m, &x, &ya, &yl, 0.1, 0).is_err());
     }
 
     /// Every weight of the average is the mean of the models' weights; the

@@ -44,6 +44,21 @@ fn out_of_range_settings_are_errors_naming_the_field() {
             },
             "steps_per_round",
         ),
+        (
+            DaggerConfig {
+                grad_shards: 0,
+                ..Default::default()
+            },
+            "grad_shards",
+        ),
+        (
+            DaggerConfig {
+                batch: 8,
+                grad_shards: 9,
+                ..Default::default()
+            },
+            "grad_shards",
+        ),
     ] {
         match cfg.validate() {
             Err(PolicyError::Config(m)) => assert!(m.contains(field), "{field}: {m}"),

@@ -380,6 +380,8 @@ recipe! {
         embedding_mix_weight: f64,
         /// Smallest cutout side in px (default 4, `byol_encoder::AugmentConfig`'s).
         min_cutout_px: usize,
+        /// Slices of each minibatch whose gradients run side by side (`policy_tcn::imitation_grads`; default 1, candle's backward: 2 is about 1.6 times faster on two cores, equal up to rounding).
+        grad_shards: usize,
     }
 }
 
@@ -429,6 +431,9 @@ impl Recipe for StudentRecipe {
             "max_patch_px",
             || "must be at least 8 (the smallest patch side)".into(),
         )?;
+        check(self.grad_shards != Some(0), "grad_shards", || {
+            "must be at least 1".into()
+        })?;
         if let Some(px) = self.min_cutout_px {
             check(px >= 1 && px <= self.max_cutout_px, "min_cutout_px", || {
                 format!(

@@ -181,6 +181,7 @@ pub fn setup(recipe: &StudentRecipe, registry: &Registry) -> Result<StudentSetup
                 .unwrap_or(EmbeddingMix::default().max_weight),
             ..Default::default()
         },
+        grad_shards: recipe.grad_shards.unwrap_or(1),
         ..Default::default()
     };
     let mut env = EnvConfig::for_track(track.clone());
