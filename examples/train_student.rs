@@ -14,7 +14,11 @@
 //! shipped default recipes `student-<track>-unseen` keep every tested
 //! disturbance out of training and model selection, as in the paper; the
 //! recipes `student-<track>` show the student the test disturbances' kinds
-//! at other placements ("disturbances seen"). A round takes 2–4 min here.
+//! at other placements ("disturbances seen"). A round of a circle recipe
+//! takes about 95 s on two cores; `--grad-shards 2` computes each
+//! minibatch's gradients in two slices side by side
+//! (`policy_tcn::imitation_grads`), 56–63 s: each update equal up to
+//! rounding, so not the one-slice run bit for bit.
 //!
 //! An ensemble recipe (`member_recipe` and `seeds`,
 //! `race_pipeline::recipe::EnsembleRecipe`, e.g.

@@ -68,7 +68,7 @@ for t in "${teachers[@]}"; do
 done
 teacher="$dir/${teachers[-1]}.safetensors"
 stage dataset ex encoder_dataset --recipe configs/recipes/encoder-96-s1.toml --data "$dir/data" \
-  --flight-teachers "$track=$teacher"
+  --flight-teachers "$track=$teacher" --preview "$dir/encoder_dataset-preview.png"
 stage encoder ex train_encoder --recipe configs/recipes/encoder-96-s1.toml --data "$dir/data" \
   --out "$dir/encoder.safetensors"
 stage student ex train_student --recipe "configs/recipes/$student.toml" \
