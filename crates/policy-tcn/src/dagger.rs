@@ -107,9 +107,9 @@ pub struct DaggerConfig {
     pub embedding_mix: EmbeddingMix,
     /// Slices of each minibatch whose gradients are computed side by side
     /// ([`crate::imitation_grads`]; default: 1, candle's own backward). 2
-    /// makes an update about 1.6 times faster on two cores; the run then
-    /// differs from a one-slice run's in rounding, and from then on in its
-    /// bits, but not with the number of threads.
+    /// made DAgger rounds about 1.5 times faster on two cores (the crate's
+    /// README); the run then differs from a one-slice run's in rounding,
+    /// and from then on in its bits, but not with the number of threads.
     #[serde(skip_serializing_if = "is_one")]
     pub grad_shards: usize,
 }

@@ -619,7 +619,10 @@ pub struct ImitationGrads {
 /// keep two cores busy poorly (a training step of the default student on
 /// a minibatch of 256 took 39 ms with candle's threads, 34 ms on one);
 /// two slices side by side took 25 ms on the 2-vCPU machine of the
-/// crate's README (`cargo bench -p policy-tcn --bench tcn`). The result
+/// crate's README (`cargo bench -p policy-tcn --bench tcn`; in some runs
+/// 61–75 ms, when both slices wait on candle's elementwise thread pool at
+/// once, never seen in a DAgger round, which two slices made about 1.5
+/// times faster). The result
 /// differs from one slice's in rounding only (on that batch the largest
 /// difference was 5e-7 of the largest gradient) and does not depend on
 /// the number of threads: each slice's arithmetic is the same whichever

@@ -380,7 +380,7 @@ recipe! {
         embedding_mix_weight: f64,
         /// Smallest cutout side in px (default 4, `byol_encoder::AugmentConfig`'s).
         min_cutout_px: usize,
-        /// Slices of each minibatch whose gradients run side by side (`policy_tcn::imitation_grads`; default 1, candle's backward: 2 is about 1.6 times faster on two cores, equal up to rounding).
+        /// Slices of each minibatch whose gradients run side by side (`policy_tcn::imitation_grads`; default 1, candle's backward; 2 made rounds about 1.5 times faster on two cores, each update equal up to rounding).
         grad_shards: usize,
     }
 }
