@@ -622,11 +622,10 @@ pub struct ImitationGrads {
 /// crate's README (`cargo bench -p policy-tcn --bench tcn`; in some runs
 /// 61–75 ms, when both slices wait on candle's elementwise thread pool at
 /// once, never seen in a DAgger round, which two slices made about 1.5
-/// times faster). The result
-/// differs from one slice's in rounding only (on that batch the largest
-/// difference was 5e-7 of the largest gradient) and does not depend on
-/// the number of threads: each slice's arithmetic is the same whichever
-/// thread runs it.
+/// times faster). The result differs from one slice's in rounding only
+/// (on that batch the largest difference was 5e-7 of the largest
+/// gradient) and does not depend on the number of threads: each slice's
+/// arithmetic is the same whichever thread runs it.
 pub fn imitation_grads(
     tcn: &TcnStudent,
     x: &Tensor,
@@ -642,26 +641,19 @@ pub fn imitation_grads(
             "imitation_grads: shards must be at least 1".into(),
         ));
     }
-    let one = |x: &Tensor, ya: &Tensor, yl: &Tensor| -> Result<_> {
+    let one = |x: &Tensor, ya: &Tensor, yl: &Tensor| -> Result<ImitationGrads> {
         let out = tcn.forward(x)?;
         let (loss, la, le) = imitation_loss(&out, ya, yl, lambda)?;
-        let grads = loss.backward()?;
-        Ok((
-            grads,
-            loss.to_scalar::<f32>()?,
-            la.to_scalar::<f32>()?,
-            le.to_scalar::<f32>()?,
-        ))
+        Ok(ImitationGrads {
+            grads: loss.backward()?,
+            loss: loss.to_scalar::<f32>()?,
+            action_loss: la.to_scalar::<f32>()?,
+            latent_loss: le.to_scalar::<f32>()?,
+        })
     };
     let shards = shards.min(b.max(1));
     if shards == 1 {
-        let (grads, loss, action_loss, latent_loss) = one(x, teacher_action, teacher_latent)?;
-        return Ok(ImitationGrads {
-            grads,
-            loss,
-            action_loss,
-            latent_loss,
-        });
+        return one(x, teacher_action, teacher_latent);
     }
     // Slice s holds ⌊B/S⌋ rows, one more for the first B mod S slices.
     let (base, rem) = (b / shards, b % shards);
@@ -686,7 +678,7 @@ pub fn imitation_grads(
     for var in tcn.vars() {
         let mut sum: Option<Tensor> = None;
         for (part, &w) in parts.iter().zip(&weights) {
-            let Some(g) = part.0.get(var.as_tensor()) else {
+            let Some(g) = part.grads.get(var.as_tensor()) else {
                 continue;
             };
             let g = (g * w)?;
@@ -699,7 +691,7 @@ pub fn imitation_grads(
             grads.insert(var.as_tensor(), g);
         }
     }
-    let mean = |f: fn(&(candle_core::backprop::GradStore, f32, f32, f32)) -> f32| {
+    let mean = |f: fn(&ImitationGrads) -> f32| {
         parts
             .iter()
             .zip(&weights)
@@ -707,9 +699,9 @@ pub fn imitation_grads(
             .sum::<f64>() as f32
     };
     Ok(ImitationGrads {
-        loss: mean(|p| p.1),
-        action_loss: mean(|p| p.2),
-        latent_loss: mean(|p| p.3),
+        loss: mean(|p| p.loss),
+        action_loss: mean(|p| p.action_loss),
+        latent_loss: mean(|p| p.latent_loss),
         grads,
     })
 }
