@@ -3,9 +3,12 @@
 # student was made: teacher (PPO), encoder dataset, encoder (detection +
 # BYOL), the three-member student ensemble (DAgger), then the race.
 #
-#   bash scripts/pipeline.sh [track] [train_student flags…]    (default: circle)
+#   bash scripts/pipeline.sh [track] [--grad-shards N] [train_student flags…]
 #
-# e.g. `bash scripts/pipeline.sh figure8 --grad-shards 2`. Every stage runs
+# (default track: circle), e.g. `bash scripts/pipeline.sh figure8
+# --grad-shards 2`: `--grad-shards N` computes every minibatch's gradients
+# of the encoder and of the student members in N slices side by side
+# (equal to one slice's up to rounding, faster on two cores). Every stage runs
 # the recipe of the track's shipped model (`configs/recipes/`):
 #
 #   circle   teacher-circle-racing-line
@@ -22,14 +25,25 @@
 # trained here; the encoder dataset's rollouts on this track follow that
 # teacher, those on the other two tracks the baseline controller (the
 # shipped encoder's dataset flew the older gate-distance teachers of circle
-# and figure8). Nothing shipped is read or overwritten. Extra flags go to
+# and figure8). Nothing shipped is read or overwritten. Other flags go to
 # `train_student` (every member). Prints and writes each stage's wall time
 # to `runs/pipeline-<track>/timing.json`. Stop other jobs first: the timing
 # is only meaningful on an otherwise idle machine.
 set -euo pipefail
 track="${1:-circle}"
 shift || true
-student_flags=("$@")
+shard_flags=()
+student_flags=()
+while (($#)); do
+  if [[ "$1" == --grad-shards ]]; then
+    (($# >= 2)) || { echo "--grad-shards needs a value" >&2; exit 2; }
+    shard_flags=(--grad-shards "$2")
+    shift 2
+  else
+    student_flags+=("$1")
+    shift
+  fi
+done
 case "$track" in
   circle) teachers=(teacher-circle-racing-line); student=student-circle-unseen-96-noise-ensemble ;;
   figure8) teachers=(teacher-figure8-racing-line); student=student-figure8-unseen-96-ensemble ;;
@@ -70,16 +84,17 @@ teacher="$dir/${teachers[-1]}.safetensors"
 stage dataset ex encoder_dataset --recipe configs/recipes/encoder-96-s1.toml --data "$dir/data" \
   --flight-teachers "$track=$teacher" --preview "$dir/encoder_dataset-preview.png"
 stage encoder ex train_encoder --recipe configs/recipes/encoder-96-s1.toml --data "$dir/data" \
-  --out "$dir/encoder.safetensors"
+  --out "$dir/encoder.safetensors" "${shard_flags[@]}"
 stage student ex train_student --recipe "configs/recipes/$student.toml" \
   --teacher "$teacher" --encoder "$dir/encoder.safetensors" --out "$dir/student.toml" \
-  "${student_flags[@]}"
+  "${shard_flags[@]}" "${student_flags[@]}"
 total=$((SECONDS - t_start))
 stage race ex race --track "$track" --weights "$dir/student.toml"
 {
   echo "{"
   echo "  \"track\": \"$track\","
   echo "  \"student_recipe\": \"$student\","
+  printf '  "grad_shards_flags": "%s",\n' "${shard_flags[*]}"
   printf '  "student_flags": "%s",\n' "${student_flags[*]}"
   echo "  \"git_revision_at_start\": \"$rev\","
   for s in "${stages[@]}"; do echo "  $s,"; done

@@ -4,7 +4,9 @@
 //!
 //! `cargo bench -p byol-encoder --bench encoder` (the default network, and
 //! `embed` at twice its channels; `graph_*`: the same embeddings through
-//! the differentiable candle graph instead of the per-image path)
+//! the differentiable candle graph instead of the per-image path;
+//! `*_2_slices`: the training step's gradients in two slices side by side,
+//! `TrainConfig::grad_shards`)
 
 // criterion_group! generates an undocumented public function.
 #![allow(missing_docs)]
@@ -97,6 +99,20 @@ fn bench(c: &mut Criterion) {
         };
         g.bench_function(name, |bch| bch.iter(|| tr.step(&x, &t).expect("step")));
     }
+    // The batch's gradients in two slices side by side (`grad_shards`).
+    let cfg = TrainConfig {
+        grad_shards: 2,
+        ..Default::default()
+    };
+    let n = cfg.batch;
+    let mut tr = Trainer::new(EncoderConfig::default(), cfg, 1000, 0).expect("trainer");
+    let b = images(n);
+    let x: Vec<f32> = b.data.iter().map(|&v| v as f32 / 255.0).collect();
+    let t = truth(n);
+    g.throughput(Throughput::Elements(n as u64));
+    g.bench_function("detection_byol_batch_64_2_slices", |bch| {
+        bch.iter(|| tr.step(&x, &t).expect("step"))
+    });
     g.finish();
 }
 

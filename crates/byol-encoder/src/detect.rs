@@ -326,18 +326,64 @@ fn box_overlap(pred: &Tensor, target: &Tensor) -> candle_core::Result<(Tensor, T
     Ok((iou.reshape(m)?, giou))
 }
 
+/// The denominators of the detection loss's three means: images (of the
+/// objectness sum), positive cells (of the box term) and cells with valid
+/// corners (of the corner term).
+///
+/// [`detection_loss`] takes them from its own targets. A batch split into
+/// slices whose gradients run apart ([`TrainConfig::grad_shards`]) gives
+/// every slice the whole batch's scale ([`detection_loss_scaled`]), so that
+/// the slices' losses add up to the whole batch's loss.
+///
+/// [`TrainConfig::grad_shards`]: crate::TrainConfig::grad_shards
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LossScale {
+    /// Images.
+    pub images: usize,
+    /// Positive cells.
+    pub positives: usize,
+    /// Cells whose corner targets are valid.
+    pub corner_cells: f32,
+}
+
+impl LossScale {
+    /// The scale of `targets` alone.
+    pub fn of(targets: &Targets) -> Self {
+        let mut corner_cells = 0f32;
+        for mask in &targets.corner_mask {
+            corner_cells += mask.iter().sum::<f32>();
+        }
+        Self {
+            images: targets.n,
+            positives: targets.positives,
+            corner_cells,
+        }
+    }
+}
+
 /// The detection loss of `heads` against `targets`.
 pub fn detection_loss(
     heads: &HeadOutputs,
     targets: &Targets,
     det: &DetectionConfig,
 ) -> Result<DetectionLoss> {
+    detection_loss_scaled(heads, targets, det, &LossScale::of(targets))
+}
+
+/// The detection loss of `heads` against `targets`, its sums divided by
+/// `scale` instead of `targets`' own counts (one slice of a larger batch:
+/// the slices' terms add up to the batch's).
+pub fn detection_loss_scaled(
+    heads: &HeadOutputs,
+    targets: &Targets,
+    det: &DetectionConfig,
+    scale: &LossScale,
+) -> Result<DetectionLoss> {
     let dev = heads.levels[0].device().clone();
     let n = targets.n;
     let mut obj_sum: Option<Tensor> = None;
     let mut box_sum: Option<Tensor> = None;
     let mut corner_sum: Option<Tensor> = None;
-    let mut corner_count = 0f32;
     for l in 0..LEVELS {
         let out = &heads.levels[l];
         let (bn, h, w, c) = out.dims4()?;
@@ -392,7 +438,6 @@ pub fn detection_loss(
             None => lb,
         });
         let cm = Tensor::from_slice(&targets.corner_mask[l], (m, 1), &dev)?;
-        corner_count += targets.corner_mask[l].iter().sum::<f32>();
         let tc = Tensor::from_slice(&targets.corners[l], (m, 8), &dev)?;
         let dc = (out.narrow(1, 5, 8)? - tc)?;
         let lc = smooth_l1(&dc)?.broadcast_mul(&cm)?.sum_all()?;
@@ -402,9 +447,9 @@ pub fn detection_loss(
         });
     }
     let zero = || Tensor::new(0f32, &dev);
-    let objectness = (obj_sum.map_or_else(zero, Ok)? / n.max(1) as f64)?;
-    let boxes = (box_sum.map_or_else(zero, Ok)? / (4.0 * targets.positives.max(1) as f64))?;
-    let corners = (corner_sum.map_or_else(zero, Ok)? / (8.0 * corner_count.max(1.0) as f64))?;
+    let objectness = (obj_sum.map_or_else(zero, Ok)? / scale.images.max(1) as f64)?;
+    let boxes = (box_sum.map_or_else(zero, Ok)? / (4.0 * scale.positives.max(1) as f64))?;
+    let corners = (corner_sum.map_or_else(zero, Ok)? / (8.0 * scale.corner_cells.max(1.0) as f64))?;
     let total = ((&objectness + (&boxes * det.box_weight as f64)?)?
         + (&corners * det.corner_weight as f64)?)?;
     Ok(DetectionLoss {

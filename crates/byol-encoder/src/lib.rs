@@ -17,8 +17,9 @@ pub use augment::{
 pub use byol::{Mlp, byol_loss, ema_tau, ema_update};
 pub use dataset::{Dataset, DatasetManifest, ShardLabels, ShardWriter};
 pub use detect::{
-    BoxLoss, Detection, DetectionConfig, DetectionLoss, DetectionMetrics, GateRole,
-    MetricsAccumulator, Targets, decode, detection_loss, gate_size_px, giou, iou,
+    BoxLoss, Detection, DetectionConfig, DetectionLoss, DetectionMetrics, GateRole, LossScale,
+    MetricsAccumulator, Targets, decode, detection_loss, detection_loss_scaled, gate_size_px, giou,
+    iou,
 };
 pub use encoder::{
     Encoder, EncoderConfig, GateEncoder, HEAD_CHANNELS, HeadOutputs, LEVELS, Pooling, STRIDES,

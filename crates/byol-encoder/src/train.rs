@@ -28,7 +28,8 @@ use serde::{Deserialize, Serialize};
 use crate::augment::{AugmentConfig, augment_batch_labelled};
 use crate::byol::{Mlp, byol_loss, ema_tau, ema_update};
 use crate::detect::{
-    DetectionConfig, DetectionMetrics, MetricsAccumulator, Targets, decode, detection_loss,
+    DetectionConfig, DetectionMetrics, LossScale, MetricsAccumulator, Targets, decode,
+    detection_loss, detection_loss_scaled,
 };
 use crate::encoder::{Encoder, EncoderConfig, GateEncoder};
 use crate::error::{EncoderError, Result};
@@ -59,6 +60,20 @@ pub struct TrainConfig {
     pub augment: AugmentConfig,
     /// Detection targets and loss.
     pub detection: DetectionConfig,
+    /// Slices of each batch whose gradients are computed side by side
+    /// (default: 1, candle's backward of the whole batch). Each slice holds
+    /// both views of its images, its loss is scaled by the whole batch's
+    /// counts ([`LossScale`]) and the slices' gradients are summed: the
+    /// step equals the one-slice step up to rounding, whatever the number
+    /// of threads. candle's CPU convolutions run on one thread here, so 2
+    /// slices make a step about 1.7 times faster on two cores (the crate's
+    /// README).
+    #[serde(skip_serializing_if = "is_one")]
+    pub grad_shards: usize,
+}
+
+fn is_one(v: &usize) -> bool {
+    *v == 1
 }
 
 impl Default for TrainConfig {
@@ -75,6 +90,7 @@ impl Default for TrainConfig {
             projection_dim: 64,
             augment: AugmentConfig::default(),
             detection: DetectionConfig::default(),
+            grad_shards: 1,
         }
     }
 }
@@ -109,6 +125,8 @@ pub struct Trainer {
     target_proj_vm: VarMap,
     target_projector: Mlp,
     opt: AdamW,
+    /// The variables `opt` updates, in its order.
+    vars: Vec<candle_core::Var>,
     step: usize,
     total_steps: usize,
     seed: u64,
@@ -151,6 +169,15 @@ impl Trainer {
             return Err(EncoderError::Config {
                 field: "batch",
                 reason: "must be > 0".into(),
+            });
+        }
+        if cfg.grad_shards == 0 || cfg.grad_shards > cfg.batch {
+            return Err(EncoderError::Config {
+                field: "grad_shards",
+                reason: format!(
+                    "must be in 1..=batch ({}), got {}",
+                    cfg.batch, cfg.grad_shards
+                ),
             });
         }
         if !(0.0..=1.0).contains(&cfg.lr_final_fraction) {
@@ -196,7 +223,7 @@ impl Trainer {
             vars.extend(heads_vm.all_vars());
         }
         let opt = AdamW::new(
-            vars,
+            vars.clone(),
             ParamsAdamW {
                 lr: cfg.lr,
                 weight_decay: cfg.weight_decay,
@@ -213,6 +240,7 @@ impl Trainer {
             target_proj_vm,
             target_projector,
             opt,
+            vars,
             step: 0,
             total_steps: total_steps.max(1),
             seed,
@@ -274,6 +302,10 @@ impl Trainer {
             step_seed ^ 0xA5A5_A5A5_5A5A_5A5A,
         );
         let dev = self.online.device().clone();
+        let shards = self.cfg.grad_shards.clamp(1, n);
+        if shards > 1 {
+            return self.sliced_step(&v1, &v2, t1, t2, shards);
+        }
         let mut both = v1;
         both.extend_from_slice(&v2);
         let x = Tensor::from_vec(both, (2 * n, s, s, 3), &dev)?;
@@ -311,12 +343,7 @@ impl Trainer {
                 step: self.step,
             });
         }
-        let lr = self.cfg.lr_schedule.at(
-            self.cfg.lr,
-            self.cfg.lr * self.cfg.lr_final_fraction,
-            self.step,
-            self.total_steps,
-        );
+        let lr = self.learning_rate();
         self.opt.set_learning_rate(lr);
         self.opt.backward_step(&total)?;
         self.step += 1;
@@ -331,6 +358,162 @@ impl Trainer {
             objectness: det.objectness.to_scalar()?,
             boxes: det.boxes.to_scalar()?,
             corners: det.corners.to_scalar()?,
+            byol: byol_v,
+            tau,
+        })
+    }
+}
+
+/// The loss terms and gradients of one slice of a batch.
+struct SliceGrads {
+    grads: candle_core::backprop::GradStore,
+    total: f32,
+    detection: f32,
+    objectness: f32,
+    boxes: f32,
+    corners: f32,
+    byol: f32,
+}
+
+impl Trainer {
+    /// The learning rate of the coming step.
+    fn learning_rate(&self) -> f64 {
+        self.cfg.lr_schedule.at(
+            self.cfg.lr,
+            self.cfg.lr * self.cfg.lr_final_fraction,
+            self.step,
+            self.total_steps,
+        )
+    }
+
+    /// The loss of images `start..start + len` of the `n` (both views), as
+    /// its share of the whole batch's loss, and its gradients.
+    #[allow(clippy::too_many_arguments)]
+    fn slice_grads(
+        &self,
+        v1: &[f32],
+        v2: &[f32],
+        truth: &[Vec<GateTruth>],
+        n: usize,
+        start: usize,
+        len: usize,
+        scale: &LossScale,
+    ) -> Result<SliceGrads> {
+        let s = self.online.config().image_size;
+        let px = s * s * 3;
+        let mut x = Vec::with_capacity(2 * len * px);
+        x.extend_from_slice(&v1[start * px..(start + len) * px]);
+        x.extend_from_slice(&v2[start * px..(start + len) * px]);
+        let x = Tensor::from_vec(x, (2 * len, s, s, 3), self.online.device())?;
+        let mut gt = truth[start..start + len].to_vec();
+        gt.extend_from_slice(&truth[n + start..n + start + len]);
+        let targets = Targets::build(&gt, self.online.config(), &self.cfg.detection);
+        let net: &GateEncoder = self.online.net();
+        let heads = net.forward(&x)?;
+        let det = detection_loss_scaled(&heads, &targets, &self.cfg.detection, scale)?;
+        let mut total = det.total.clone();
+        let mut byol_v = 0f32;
+        if self.cfg.byol_weight > 0.0 {
+            let z = net.embedding(&heads)?;
+            let p = self.predictor.forward(&self.projector.forward(&z)?)?;
+            let zt = {
+                let tnet = self.target.net();
+                let tz = tnet.embedding(&tnet.forward(&x)?)?;
+                self.target_projector.forward(&tz)?.detach()
+            };
+            // byol_loss is a mean over the slice's images: weighted by
+            // their share of the batch.
+            let l = ((byol_loss(&p.narrow(0, 0, len)?, &zt.narrow(0, len, len)?)?
+                + byol_loss(&p.narrow(0, len, len)?, &zt.narrow(0, 0, len)?)?)?
+                * (0.5 * len as f64 / n as f64))?;
+            byol_v = l.to_scalar::<f32>()?;
+            total = (total + (l * self.cfg.byol_weight)?)?;
+        }
+        Ok(SliceGrads {
+            grads: total.backward()?,
+            total: total.to_scalar()?,
+            detection: det.total.to_scalar()?,
+            objectness: det.objectness.to_scalar()?,
+            boxes: det.boxes.to_scalar()?,
+            corners: det.corners.to_scalar()?,
+            byol: byol_v,
+        })
+    }
+
+    /// [`Trainer::step`] with its gradients computed on `shards` slices of
+    /// the batch side by side (`TrainConfig::grad_shards`).
+    fn sliced_step(
+        &mut self,
+        v1: &[f32],
+        v2: &[f32],
+        t1: Vec<Vec<GateTruth>>,
+        t2: Vec<Vec<GateTruth>>,
+        shards: usize,
+    ) -> Result<StepLosses> {
+        use rayon::prelude::*;
+        let n = t1.len();
+        let mut truth = t1;
+        truth.extend(t2);
+        // The whole batch's counts, so that the slices' losses add up to
+        // its loss.
+        let scale = LossScale::of(&Targets::build(
+            &truth,
+            self.online.config(),
+            &self.cfg.detection,
+        ));
+        // Slice k holds ⌊n/S⌋ images, one more for the first n mod S.
+        let (base, rem) = (n / shards, n % shards);
+        let spans: Vec<(usize, usize)> = (0..shards)
+            .map(|k| (k * base + k.min(rem), base + usize::from(k < rem)))
+            .collect();
+        let this = &*self;
+        let parts = spans
+            .par_iter()
+            .map(|&(start, len)| this.slice_grads(v1, v2, &truth, n, start, len, &scale))
+            .collect::<Result<Vec<_>>>()?;
+        let sum = |f: fn(&SliceGrads) -> f32| parts.iter().map(f).sum::<f32>();
+        let (total_v, byol_v) = (sum(|p| p.total), sum(|p| p.byol));
+        if !total_v.is_finite() {
+            return Err(EncoderError::NonFiniteLoss {
+                what: if byol_v.is_finite() {
+                    "detection"
+                } else {
+                    "BYOL"
+                },
+                value: total_v,
+                step: self.step,
+            });
+        }
+        let mut grads = candle_core::backprop::GradStore::default();
+        for var in &self.vars {
+            let mut acc: Option<Tensor> = None;
+            for part in &parts {
+                if let Some(g) = part.grads.get(var.as_tensor()) {
+                    acc = Some(match acc {
+                        Some(a) => (a + g)?,
+                        None => g.clone(),
+                    });
+                }
+            }
+            if let Some(g) = acc {
+                grads.insert(var.as_tensor(), g);
+            }
+        }
+        let lr = self.learning_rate();
+        self.opt.set_learning_rate(lr);
+        self.opt.step(&grads)?;
+        self.step += 1;
+        let tau = ema_tau(self.cfg.ema_base, self.step, self.total_steps);
+        if self.cfg.byol_weight > 0.0 {
+            ema_update(self.target.varmap(), self.online.varmap(), tau)?;
+            ema_update(&self.target_proj_vm, &self.heads_vm, tau)?;
+        }
+        Ok(StepLosses {
+            total: total_v,
+            detection: sum(|p| p.detection),
+            objectness: sum(|p| p.objectness),
+            boxes: sum(|p| p.boxes),
+            corners: sum(|p| p.corners),
             byol: byol_v,
             tau,
         })

@@ -126,3 +126,97 @@ fn diverging_training_stops_with_a_typed_error_before_the_bad_update() {
     }
     panic!("lr 1e9 never produced a non-finite loss");
 }
+
+/// Gradients computed on slices of the batch (`grad_shards`) give the
+/// one-slice run's losses and weights up to rounding, and the same bits
+/// whatever the number of threads.
+#[test]
+fn sliced_gradients_match_the_whole_batch() {
+    let train = |shards: usize| {
+        let cfg = TrainConfig {
+            batch: 16,
+            lr: 1e-2,
+            grad_shards: shards,
+            detection: DetectionConfig {
+                center_radius: 1.5,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let mut tr = Trainer::new(EncoderConfig::default(), cfg, 10, 5).expect("trainer");
+        let before = byol_encoder::encoder::var_tensors(tr.encoder().varmap()).expect("weights");
+        let mut losses = Vec::new();
+        for k in 0..3 {
+            let (x, t) = common::synthetic(16, 200 + k);
+            losses.push(tr.step(&x, &t).expect("step"));
+        }
+        let after = byol_encoder::encoder::var_tensors(tr.encoder().varmap()).expect("weights");
+        let flat = |m: &std::collections::HashMap<String, candle_core::Tensor>| {
+            let mut names: Vec<_> = m.keys().cloned().collect();
+            names.sort();
+            names
+                .iter()
+                .flat_map(|n| m[n].flatten_all().unwrap().to_vec1::<f32>().unwrap())
+                .collect::<Vec<f32>>()
+        };
+        (losses, flat(&before), flat(&after))
+    };
+    let (l1, w0, w1) = train(1);
+    // Three uneven slices (6 + 5 + 5 images).
+    let (l3, _, w3) = train(3);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+    let (l3_one_thread, _, w3_one_thread) = pool.install(|| train(3));
+    for (a, b) in l1.iter().zip(&l3) {
+        for (x, y) in [
+            (a.total, b.total),
+            (a.objectness, b.objectness),
+            (a.boxes, b.boxes),
+            (a.corners, b.corners),
+            (a.byol, b.byol),
+        ] {
+            assert!((x - y).abs() <= 1e-4 * x.abs().max(1e-3), "{a:?} vs {b:?}");
+        }
+    }
+    let moved = w0
+        .iter()
+        .zip(&w1)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    let off = w1
+        .iter()
+        .zip(&w3)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    eprintln!("sliced weights off by {off}, moved by {moved}");
+    assert!(moved > 1e-3, "training did not move the weights ({moved})");
+    assert!(
+        off <= 1e-2 * moved,
+        "sliced weights differ by {off}, steps moved them by {moved}"
+    );
+    assert_eq!(l3, l3_one_thread);
+    assert_eq!(
+        w3.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+        w3_one_thread
+            .iter()
+            .map(|v| v.to_bits())
+            .collect::<Vec<_>>()
+    );
+}
+
+#[test]
+fn grad_shards_beyond_the_batch_are_refused() {
+    for shards in [0, 17] {
+        let cfg = TrainConfig {
+            batch: 16,
+            grad_shards: shards,
+            ..Default::default()
+        };
+        match Trainer::new(EncoderConfig::default(), cfg, 10, 0) {
+            Err(EncoderError::Config { field, .. }) => assert_eq!(field, "grad_shards"),
+            other => panic!("grad_shards {shards} accepted: {other:?}"),
+        }
+    }
+}

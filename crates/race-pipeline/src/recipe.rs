@@ -500,6 +500,8 @@ recipe! {
         iou_objectness: bool,
         /// Side in pixels of the square camera images the dataset is rendered at, and so of the encoder's input and of every student on it (default: 64, the renderer's default camera; a multiple of 32). The field of view does not change: a gate spans `image_size / 64` times the pixels it spans at 64.
         image_size: usize,
+        /// Slices of each batch whose gradients run side by side (`byol_encoder::TrainConfig::grad_shards`; default 1, candle's backward; 2 made steps about 1.65 times faster on two cores, each step equal up to rounding).
+        grad_shards: usize,
     }
 }
 
@@ -534,6 +536,11 @@ impl Recipe for EncoderRecipe {
                 "image_size",
                 || format!("must be a multiple of 32 in 32..=512, got {s}"),
             )?;
+        }
+        if let Some(k) = self.grad_shards {
+            check((1..=self.batch).contains(&k), "grad_shards", || {
+                format!("must be in 1..=batch ({}), got {k}", self.batch)
+            })?;
         }
         Ok(())
     }
@@ -886,6 +893,28 @@ mod tests {
                     );
                 }
                 (ok, r) => panic!("min_cutout_px = {px}: expected ok = {ok}, got {r:?}"),
+            }
+        }
+        // An encoder's gradient slices: 1..=batch (64).
+        let enc = std::fs::read_to_string(recipes_dir().join("encoder-96-s1.toml")).unwrap();
+        for (k, ok) in [(0, false), (1, true), (2, true), (64, true), (65, false)] {
+            let t = format!("{enc}grad_shards = {k}\n");
+            match (
+                ok,
+                from_str::<EncoderRecipe, _>(&t, &EncoderOverrides::default()),
+            ) {
+                (true, Ok(r)) => {
+                    assert_eq!(r.grad_shards, Some(k));
+                    assert_eq!(crate::train::encoder::configs(&r).0.grad_shards, k);
+                }
+                (false, Err(e)) => {
+                    let e = e.to_string();
+                    assert!(
+                        e.contains("`grad_shards`") && e.contains(&format!("got {k}")),
+                        "{e}"
+                    );
+                }
+                (ok, r) => panic!("grad_shards = {k}: expected ok = {ok}, got {r:?}"),
             }
         }
         let e =

@@ -45,6 +45,9 @@ pub fn configs(recipe: &EncoderRecipe) -> (TrainConfig, EncoderConfig) {
     if let Some(b) = recipe.iou_objectness {
         train.detection.iou_objectness = b;
     }
+    if let Some(k) = recipe.grad_shards {
+        train.grad_shards = k;
+    }
     let mut enc = EncoderConfig::default();
     if let Some(w) = recipe.width {
         enc = enc.scaled(w);
