@@ -5,8 +5,8 @@
 //! `cargo bench -p byol-encoder --bench encoder` (the default network, and
 //! `embed` at twice its channels; `graph_*`: the same embeddings through
 //! the differentiable candle graph instead of the per-image path;
-//! `*_2_slices`: the training step's gradients in two slices side by side,
-//! `TrainConfig::grad_shards`)
+//! `train_step_*`: at 64 and 96 px; `*_2_slices`: the training step's
+//! gradients in two slices side by side, `TrainConfig::grad_shards`)
 
 // criterion_group! generates an undocumented public function.
 #![allow(missing_docs)]
@@ -79,41 +79,36 @@ fn bench(c: &mut Criterion) {
         });
     }
     g.finish();
-    let mut g = c.benchmark_group("train_step_64x64");
-    g.sample_size(10);
-    for byol in [true, false] {
-        let cfg = TrainConfig {
-            byol_weight: if byol { 1.0 } else { 0.0 },
-            ..Default::default()
-        };
-        let n = cfg.batch;
-        let mut tr = Trainer::new(EncoderConfig::default(), cfg, 1000, 0).expect("trainer");
-        let b = images(n);
-        let x: Vec<f32> = b.data.iter().map(|&v| v as f32 / 255.0).collect();
-        let t = truth(n);
-        g.throughput(Throughput::Elements(n as u64));
-        let name = if byol {
-            "detection_byol_batch_64"
-        } else {
-            "detection_only_batch_64"
-        };
-        g.bench_function(name, |bch| bch.iter(|| tr.step(&x, &t).expect("step")));
+    // Training steps at the default 64 px and at the shipped encoders'
+    // 96 px; `*_2_slices`: the gradients in two slices side by side.
+    for size in [64usize, 96] {
+        let mut g = c.benchmark_group(format!("train_step_{size}x{size}"));
+        g.sample_size(10);
+        for (name, byol, shards) in [
+            ("detection_byol_batch_64", true, 1),
+            ("detection_only_batch_64", false, 1),
+            ("detection_byol_batch_64_2_slices", true, 2),
+        ] {
+            let cfg = TrainConfig {
+                byol_weight: if byol { 1.0 } else { 0.0 },
+                grad_shards: shards,
+                ..Default::default()
+            };
+            let n = cfg.batch;
+            let enc = EncoderConfig {
+                image_size: size,
+                ..Default::default()
+            };
+            let mut tr = Trainer::new(enc, cfg, 1000, 0).expect("trainer");
+            let x: Vec<f32> = (0..n * size * size * 3)
+                .map(|i| ((i * 7919) % 251) as f32 / 255.0)
+                .collect();
+            let t = truth(n);
+            g.throughput(Throughput::Elements(n as u64));
+            g.bench_function(name, |bch| bch.iter(|| tr.step(&x, &t).expect("step")));
+        }
+        g.finish();
     }
-    // The batch's gradients in two slices side by side (`grad_shards`).
-    let cfg = TrainConfig {
-        grad_shards: 2,
-        ..Default::default()
-    };
-    let n = cfg.batch;
-    let mut tr = Trainer::new(EncoderConfig::default(), cfg, 1000, 0).expect("trainer");
-    let b = images(n);
-    let x: Vec<f32> = b.data.iter().map(|&v| v as f32 / 255.0).collect();
-    let t = truth(n);
-    g.throughput(Throughput::Elements(n as u64));
-    g.bench_function("detection_byol_batch_64_2_slices", |bch| {
-        bch.iter(|| tr.step(&x, &t).expect("step"))
-    });
-    g.finish();
 }
 
 criterion_group!(benches, bench);
