@@ -1,13 +1,16 @@
 //! Train the gate-detector image encoder (detection + BYOL) from a recipe.
 //!
-//! `cargo run --release --example train_encoder -- --recipe encoder [--epochs N] [--byol false] [--out P] [--force]`
+//! `cargo run --release --example train_encoder -- --recipe encoder [--epochs N] [--byol false] [--grad-shards S] [--out P] [--force]`
 //!
 //! Trains on the recipe's dataset (`data`, rendered by `encoder_dataset
 //! --recipe` with the same recipe) with `race_pipeline::train::encoder`:
 //! 10 % of every shard held out, detection metrics after every epoch,
 //! weights and model card written after every epoch to `--out` (default
 //! `runs/<recipe>.safetensors`), CSV beside it. Six epochs take about
-//! 8 min here.
+//! 8 min here at 64 px; the 96-px `encoder-96-s1` took 924–1257 s, and
+//! 477–489 s with `--grad-shards 2`: each batch's gradients in two slices side
+//! by side (`byol_encoder::TrainConfig::grad_shards`), equal to one
+//! slice's up to rounding, so not the one-slice run bit for bit.
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
