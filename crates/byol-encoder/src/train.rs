@@ -29,7 +29,7 @@ use crate::augment::{AugmentConfig, augment_batch_labelled};
 use crate::byol::{Mlp, byol_loss, ema_tau, ema_update};
 use crate::detect::{
     DetectionConfig, DetectionMetrics, LossScale, MetricsAccumulator, Targets, decode,
-    detection_loss, detection_loss_scaled,
+    detection_loss_scaled,
 };
 use crate::encoder::{Encoder, EncoderConfig, GateEncoder};
 use crate::error::{EncoderError, Result};
@@ -301,66 +301,8 @@ impl Trainer {
             aug,
             step_seed ^ 0xA5A5_A5A5_5A5A_5A5A,
         );
-        let dev = self.online.device().clone();
         let shards = self.cfg.grad_shards.clamp(1, n);
-        if shards > 1 {
-            return self.sliced_step(&v1, &v2, t1, t2, shards);
-        }
-        let mut both = v1;
-        both.extend_from_slice(&v2);
-        let x = Tensor::from_vec(both, (2 * n, s, s, 3), &dev)?;
-        let mut truth2 = t1;
-        truth2.extend(t2);
-        let targets = Targets::build(&truth2, self.online.config(), &self.cfg.detection);
-        let net: &GateEncoder = self.online.net();
-        let heads = net.forward(&x)?;
-        let det = detection_loss(&heads, &targets, &self.cfg.detection)?;
-        let mut total = det.total.clone();
-        let mut byol_v = 0f32;
-        if self.cfg.byol_weight > 0.0 {
-            let z = net.embedding(&heads)?;
-            let p = self.predictor.forward(&self.projector.forward(&z)?)?;
-            let zt = {
-                let tnet = self.target.net();
-                let tz = tnet.embedding(&tnet.forward(&x)?)?;
-                self.target_projector.forward(&tz)?.detach()
-            };
-            let l = ((byol_loss(&p.narrow(0, 0, n)?, &zt.narrow(0, n, n)?)?
-                + byol_loss(&p.narrow(0, n, n)?, &zt.narrow(0, 0, n)?)?)?
-                * 0.5)?;
-            byol_v = l.to_scalar::<f32>()?;
-            total = (total + (l * self.cfg.byol_weight)?)?;
-        }
-        let total_v = total.to_scalar::<f32>()?;
-        if !total_v.is_finite() {
-            return Err(EncoderError::NonFiniteLoss {
-                what: if byol_v.is_finite() {
-                    "detection"
-                } else {
-                    "BYOL"
-                },
-                value: total_v,
-                step: self.step,
-            });
-        }
-        let lr = self.learning_rate();
-        self.opt.set_learning_rate(lr);
-        self.opt.backward_step(&total)?;
-        self.step += 1;
-        let tau = ema_tau(self.cfg.ema_base, self.step, self.total_steps);
-        if self.cfg.byol_weight > 0.0 {
-            ema_update(self.target.varmap(), self.online.varmap(), tau)?;
-            ema_update(&self.target_proj_vm, &self.heads_vm, tau)?;
-        }
-        Ok(StepLosses {
-            total: total_v,
-            detection: det.total.to_scalar()?,
-            objectness: det.objectness.to_scalar()?,
-            boxes: det.boxes.to_scalar()?,
-            corners: det.corners.to_scalar()?,
-            byol: byol_v,
-            tau,
-        })
+        self.sliced_step(&v1, &v2, t1, t2, shards)
     }
 }
 
@@ -441,7 +383,8 @@ impl Trainer {
     }
 
     /// [`Trainer::step`] with its gradients computed on `shards` slices of
-    /// the batch side by side (`TrainConfig::grad_shards`).
+    /// the batch side by side (`TrainConfig::grad_shards`; one slice is
+    /// candle's backward of the whole batch).
     fn sliced_step(
         &mut self,
         v1: &[f32],
