@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 
 mod checkpoint;
+mod conv_op;
 pub mod dagger;
 pub mod ensemble;
 pub mod error;

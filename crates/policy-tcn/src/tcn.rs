@@ -16,10 +16,13 @@
 
 use std::path::Path;
 
-use candle_core::{CpuStorage, CustomOp1, DType, Device, Layout, Module, Shape, Tensor, Var};
+#[cfg(test)]
+use candle_core::{CpuStorage, CustomOp1, Layout, Shape};
+use candle_core::{DType, Device, Module, Tensor, Var};
 use candle_nn::{Linear, VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
+use crate::conv_op::CausalConvOp;
 use crate::error::{PolicyError, Result};
 use crate::normalizer::RunningNorm;
 
@@ -174,6 +177,15 @@ impl CausalConv {
     /// consecutive (always, when `have` and `out` are every step), else a
     /// gather.
     fn forward_at(&self, x: &Tensor, have: &[usize], out: &[usize]) -> Result<Tensor> {
+        let op = CausalConvOp::new(have, out, self.k, self.dilation, x.dim(1)?, !x.track_op())?;
+        Ok(x.contiguous()?.apply_op3(&self.weight, &self.bias, op)?)
+    }
+
+    /// [`CausalConv::forward_at`] composed of candle ops (with candle's
+    /// backward), as the network computed it before [`CausalConvOp`]: the
+    /// reference the op is checked against.
+    #[cfg(test)]
+    fn forward_at_composed(&self, x: &Tensor, have: &[usize], out: &[usize]) -> Result<Tensor> {
         let (_, b, c_in) = x.dims3()?;
         let c_out = self.weight.dim(0)?;
         let pad = (self.k - 1) * self.dilation;
@@ -203,11 +215,13 @@ impl CausalConv {
 }
 
 /// `x · W` for an `x` that needs no gradient (the network's input, as a
-/// custom op on `W`). Candle's matmul backward computes the gradients of
+/// custom op on `W`; the composed convolution's, kept as the reference). Candle's matmul backward computes the gradients of
 /// both operands; the input's, thrown away, was a quarter of the
 /// multiply-adds of a training step of the default student.
+#[cfg(test)]
 struct ConstLhsMatmul(Tensor);
 
+#[cfg(test)]
 impl CustomOp1 for ConstLhsMatmul {
     fn name(&self) -> &'static str {
         "const-lhs-matmul"
@@ -243,7 +257,7 @@ impl CustomOp1 for ConstLhsMatmul {
 
 /// The row of step `t` in an input holding the steps `have` behind `pad`
 /// zero rows: steps before the first are zero rows, `pad + t` (`t` ≥ −pad).
-fn padded_row(have: &[usize], pad: usize, t: isize) -> Result<usize> {
+pub(crate) fn padded_row(have: &[usize], pad: usize, t: isize) -> Result<usize> {
     if t < 0 {
         return usize::try_from(pad as isize + t).map_err(|_| {
             PolicyError::Config(format!("causal conv: step {t} before the padding of {pad}"))
@@ -1058,6 +1072,65 @@ mod tests {
                 .and_then(|e| e.to_scalar::<f32>())
                 .expect("diff");
             assert!(diff < 1e-5, "dilation {d}: max difference {diff}");
+        }
+    }
+
+    /// The convolution op equals the composed candle ops it replaced —
+    /// outputs and the gradients of input, weight and bias, value for
+    /// value — on full and pruned steps (runs of rows and gathered rows),
+    /// inputs that need a gradient and inputs that do not, batches of one
+    /// and many, the first block's 178 input channels among them.
+    #[test]
+    fn causal_conv_op_equals_the_composed_ops() {
+        let all: Vec<usize> = (0..16).collect();
+        let odd: Vec<usize> = (1..16).step_by(2).collect();
+        // (batch, C_in, C_out, k, d, input steps, output steps)
+        type Case<'a> = (usize, usize, usize, usize, usize, &'a [usize], &'a [usize]);
+        let cases: [Case; 7] = [
+            (1, 5, 4, 3, 1, &all, &all),
+            (3, 5, 4, 3, 1, &all, &odd),
+            (128, 178, 64, 3, 1, &all, &all),
+            (128, 64, 64, 3, 1, &all, &odd),
+            (4, 6, 5, 3, 2, &odd, &[3, 7, 11, 15]),
+            (2, 7, 7, 3, 4, &[3, 7, 11, 15], &[15]),
+            (3, 6, 4, 1, 1, &all, &odd),
+        ];
+        for (b, c_in, c_out, k, d, have, out) in cases {
+            let conv = seeded_conv(c_in, c_out, k, d);
+            let x = ramp((have.len(), b, c_in));
+            let r = ramp((out.len(), b, c_out));
+            for track in [false, true] {
+                let xv = Var::from_tensor(&x).expect("var");
+                let xin = if track {
+                    xv.as_tensor().clone()
+                } else {
+                    x.clone()
+                };
+                let run = |y: Tensor| {
+                    let loss = (y.relu().expect("relu") * &r)
+                        .and_then(|l| l.sum_all())
+                        .expect("loss");
+                    let g = loss.backward().expect("backward");
+                    let get = |t: &Tensor| -> Option<Vec<f32>> {
+                        g.get(t)
+                            .map(|g| g.flatten_all().and_then(|g| g.to_vec1()).expect("grad"))
+                    };
+                    let y = y.flatten_all().and_then(|y| y.to_vec1::<f32>()).expect("y");
+                    (y, get(&xin), get(&conv.weight), get(&conv.bias))
+                };
+                let ours = run(conv.forward_at(&xin, have, out).expect("op"));
+                let reference = run(conv.forward_at_composed(&xin, have, out).expect("composed"));
+                let case = format!(
+                    "b {b}, {c_in} → {c_out}, k {k}, d {d}, {} → {} steps, input tracked {track}",
+                    have.len(),
+                    out.len()
+                );
+                assert_eq!(ours.0, reference.0, "output, {case}");
+                assert_eq!(ours.1.is_some(), track, "input gradient present, {case}");
+                assert_eq!(ours.1, reference.1, "input gradient, {case}");
+                assert_eq!(ours.2, reference.2, "weight gradient, {case}");
+                assert_eq!(ours.3, reference.3, "bias gradient, {case}");
+            }
         }
     }
 
