@@ -405,10 +405,7 @@ impl Trainer {
             &self.cfg.detection,
         ));
         // Slice k holds ⌊n/S⌋ images, one more for the first n mod S.
-        let (base, rem) = (n / shards, n % shards);
-        let spans: Vec<(usize, usize)> = (0..shards)
-            .map(|k| (k * base + k.min(rem), base + usize::from(k < rem)))
-            .collect();
+        let spans = learn_core::even_slices(n, shards);
         let this = &*self;
         let parts = spans
             .par_iter()

@@ -670,10 +670,7 @@ pub fn imitation_grads(
         return one(x, teacher_action, teacher_latent);
     }
     // Slice s holds ⌊B/S⌋ rows, one more for the first B mod S slices.
-    let (base, rem) = (b / shards, b % shards);
-    let spans: Vec<(usize, usize)> = (0..shards)
-        .map(|s| (s * base + s.min(rem), base + usize::from(s < rem)))
-        .collect();
+    let spans = learn_core::even_slices(b, shards);
     let parts = spans
         .par_iter()
         .map(|&(start, len)| {
