@@ -141,6 +141,9 @@ impl TcnConfig {
 /// student (batch 256, system allocator) fell from 218 ms with candle's
 /// CPU `conv1d` to 139 ms (`cargo bench -p policy-tcn --bench tcn`), and
 /// candle 0.11.1's `conv1d` weight gradients were wrong (see the tests).
+/// The products run inside one op with its own backward
+/// ([`CausalConvOp`]), equal to the same products composed of candle ops
+/// value for value, without their copies.
 #[derive(Clone, Debug)]
 struct CausalConv {
     weight: Tensor,
@@ -630,13 +633,14 @@ pub struct ImitationGrads {
 ///
 /// With `shards = 1` this is candle's `loss.backward()` of
 /// [`imitation_loss`], bit for bit. The student's small matrix products
-/// keep two cores busy poorly (a training step of the default student on
-/// a minibatch of 256 took 39 ms with candle's threads, 34 ms on one);
-/// two slices side by side took 25 ms on the 2-vCPU machine of the
-/// crate's README (`cargo bench -p policy-tcn --bench tcn`; in some runs
-/// 61–75 ms, when both slices wait on candle's elementwise thread pool at
-/// once, never seen in a DAgger round, which two slices made about 1.5
-/// times faster). The result differs from one slice's in rounding only
+/// keep two cores busy poorly: a training step of the default student on
+/// a minibatch of 256 took 25.9 ms in one slice and 15.3 ms in two side
+/// by side on the 2-vCPU machine of the crate's README
+/// (`CANDLE_NUM_THREADS=1 RAYON_NUM_THREADS=2 cargo bench -p policy-tcn
+/// --bench tcn`, the examples' thread settings; with candle's own
+/// elementwise thread pool, `CANDLE_NUM_THREADS` unset, some runs were
+/// 2.5 times slower, both slices spinning on it at once, which the
+/// examples never start). The result differs from one slice's in rounding only
 /// (on that batch the largest difference was 5e-7 of the largest
 /// gradient) and does not depend on the number of threads: each slice's
 /// arithmetic is the same whichever thread runs it.
