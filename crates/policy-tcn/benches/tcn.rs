@@ -5,7 +5,10 @@
 //! default, 1600 in `train_student`), with candle's backward and with the
 //! minibatch's gradients in two slices side by side.
 //!
-//! `cargo bench -p policy-tcn --bench tcn`
+//! `cargo bench -p policy-tcn --bench tcn` (`.cargo/config.toml` sets
+//! `CANDLE_NUM_THREADS=1`; add `RAYON_NUM_THREADS=<cores>` for the
+//! examples' settings exactly: without it candle reads `/proc/cpuinfo` at
+//! every matrix product).
 
 // criterion_group! generates an undocumented public function.
 #![allow(missing_docs)]
