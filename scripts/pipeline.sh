@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The whole pipeline for one track, from scratch, as the shipped default
 # student was made: teacher (PPO), encoder dataset, encoder (detection +
-# BYOL), the three-member student ensemble (DAgger), then the race.
+# BYOL), the student ensemble (DAgger, three or six members), then the race.
 #
 #   bash scripts/pipeline.sh [track] [--grad-shards N] [train_student flags…]
 #
@@ -15,7 +15,7 @@
 #   figure8  teacher-figure8-racing-line
 #   splits   teacher-splits-racing-line, then teacher-splits-racing-line-ft
 #   all      encoder-96-s1 (dataset and training)
-#   circle   student-circle-unseen-96-noise-ensemble
+#   circle   student-circle-unseen-96-six-ensemble (two member recipes)
 #   figure8  student-figure8-unseen-96-ensemble
 #   splits   student-splits-unseen-96-pm50-ensemble
 #
@@ -45,7 +45,7 @@ while (($#)); do
   fi
 done
 case "$track" in
-  circle) teachers=(teacher-circle-racing-line); student=student-circle-unseen-96-noise-ensemble ;;
+  circle) teachers=(teacher-circle-racing-line); student=student-circle-unseen-96-six-ensemble ;;
   figure8) teachers=(teacher-figure8-racing-line); student=student-figure8-unseen-96-ensemble ;;
   splits) teachers=(teacher-splits-racing-line teacher-splits-racing-line-ft); student=student-splits-unseen-96-pm50-ensemble ;;
   *) echo "unknown track '$track' (circle, figure8, splits)" >&2; exit 2 ;;

@@ -470,6 +470,15 @@ pub struct RoundStats {
     /// Env steps per second of the rollouts (render + encode + TCN +
     /// teacher + physics).
     pub rollout_steps_per_s: f64,
+    /// Wall time of the round's rollouts, s (the steps of
+    /// [`RoundStats::rollout_steps_per_s`]).
+    #[serde(default)]
+    pub rollout_s: f64,
+    /// Wall time of the round's retraining, s: the fresh steps' loss, the
+    /// normalisation update and the [`DaggerConfig::updates`] minibatch
+    /// steps (gathering windows, gradients, optimiser).
+    #[serde(default)]
+    pub fit_s: f64,
     /// Share of the round's steps on which the teacher's action was
     /// executed (β mixing and takeovers).
     #[serde(default)]
@@ -848,7 +857,9 @@ impl Dagger {
             mixed_steps,
             ..
         } = scratch;
-        let rollout_sps = (n * self.cfg.steps_per_round) as f64 / t0.elapsed().as_secs_f64();
+        let rollout_s = t0.elapsed().as_secs_f64();
+        let rollout_sps = (n * self.cfg.steps_per_round) as f64 / rollout_s;
+        let t_fit = std::time::Instant::now();
         // The next round (and any caller's renderer use) starts clean.
         if disturbed {
             renderer.set_scene(&base_scene).map_err(gerr)?;
@@ -908,6 +919,7 @@ impl Dagger {
         }
         let last_la = (sa / k.max(1) as f64) as f32;
         let last_le = (se / k.max(1) as f64) as f32;
+        let fit_s = t_fit.elapsed().as_secs_f64();
         let stats = RoundStats {
             round: self.round,
             beta,
@@ -918,6 +930,8 @@ impl Dagger {
             episodes,
             finished,
             rollout_steps_per_s: rollout_sps,
+            rollout_s,
+            fit_s,
             teacher_share: teacher_steps as f64 / (n * self.cfg.steps_per_round) as f64,
             takeover_share: takeovers as f64 / (n * self.cfg.steps_per_round) as f64,
             disturbed_share: disturbed_steps as f64 / (n * self.cfg.steps_per_round) as f64,

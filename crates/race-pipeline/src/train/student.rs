@@ -251,7 +251,7 @@ pub fn train(
     let mut log = super::create_log(csv)?;
     writeln!(
         log,
-        "round,beta,samples,action_loss,latent_loss,fresh_action_loss,episodes,finished,teacher_share,disturbed_share,noisy_share,rollout_steps_per_s,eval_successes,eval_lap_time_s,probe_successes,wall_s"
+        "round,beta,samples,action_loss,latent_loss,fresh_action_loss,episodes,finished,teacher_share,disturbed_share,noisy_share,rollout_steps_per_s,eval_successes,eval_lap_time_s,probe_successes,wall_s,rollout_s,fit_s,eval_s"
     )?;
     println!(
         "track {}: teacher {}, encoder {} (z = {}), {} rounds × {} envs × {} steps, λ = {}",
@@ -273,6 +273,7 @@ pub fn train(
     let partial = partial_path(out);
     for r in 0..recipe.rounds {
         let st = dagger.round(&mut student, &teacher, &mut renderer)?;
+        let t_eval = Instant::now();
         let report = evaluate_with_renderer(&mut student, &s.eval, Some(&mut renderer))?;
         let mut probe_reports = Vec::with_capacity(s.probes.len());
         for p in &s.probes {
@@ -289,9 +290,11 @@ pub fn train(
             });
         }
         let probe_ok: usize = probe_reports.iter().map(|p| p.successes).sum();
+        // The clean evaluation and the probes.
+        let eval_s = t_eval.elapsed().as_secs_f64();
         writeln!(
             log,
-            "{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.0},{},{},{},{:.1}",
+            "{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.0},{},{},{},{:.1},{:.1},{:.1},{:.1}",
             r,
             st.beta,
             st.samples,
@@ -307,11 +310,14 @@ pub fn train(
             report.successes,
             report.lap_time_mean_s.map_or(f64::NAN, |l| l),
             probe_ok,
-            t0.elapsed().as_secs_f64()
+            t0.elapsed().as_secs_f64(),
+            st.rollout_s,
+            st.fit_s,
+            eval_s
         )?;
         log.flush()?;
         let line = format!(
-            "round {r}: β {:.2} samples {} L_A {:.4} L_E {:.4} fresh L_A {:.4} | {}/{} finished, teacher {:.0} % | {:.0} steps/s | eval {}/10 lap {:?} probes {}/{} | {:.0} s",
+            "round {r}: β {:.2} samples {} L_A {:.4} L_E {:.4} fresh L_A {:.4} | {}/{} finished, teacher {:.0} % | {:.0} steps/s | eval {}/10 lap {:?} probes {}/{} | rollout {:.0} s, fit {:.0} s, eval {:.0} s | {:.0} s",
             st.beta,
             st.samples,
             st.action_loss,
@@ -325,6 +331,9 @@ pub fn train(
             report.lap_time_mean_s.map(|l| (l * 100.0).round() / 100.0),
             probe_ok,
             10 * s.probes.len(),
+            st.rollout_s,
+            st.fit_s,
+            eval_s,
             t0.elapsed().as_secs_f64(),
         );
         if bar.is_hidden() {
@@ -959,6 +968,7 @@ mod tests {
         let r = Registry::shipped().unwrap();
         let mut n = 0;
         let mut ensembles = 0;
+        let mut first_members = std::collections::BTreeSet::new();
         for e in r.entries().iter().filter(|e| e.kind == ModelKind::Student) {
             // An ensemble: each member is its member recipe at its seed, and
             // the ensemble file lists exactly those members.
@@ -986,6 +996,7 @@ mod tests {
                 let listed = crate::models::student_members(&r.weights(e)).unwrap();
                 let paths: Vec<PathBuf> = expected.iter().map(|(_, p)| p.clone()).collect();
                 assert_eq!(listed, paths, "{}: members", e.name);
+                first_members.insert(paths[0].clone());
                 expected
             } else {
                 vec![(
@@ -1019,11 +1030,21 @@ mod tests {
             }
             n += 1;
         }
-        assert!(ensembles <= 8, "{ensembles} ensembles");
+        assert!(ensembles <= 9, "{ensembles} ensembles");
         // Per track the disturbances-seen student, and per ensemble (a
         // paper-protocol default, or one a track's default replaced) the
-        // ensemble and the single student its first member is.
-        assert_eq!(n, 3 + 2 * ensembles);
+        // ensemble and, registered as a single student, its first member
+        // (ensembles may share one).
+        let singles: std::collections::BTreeSet<PathBuf> = r
+            .entries()
+            .iter()
+            .filter(|e| e.kind == ModelKind::Student)
+            .map(|e| r.weights(e))
+            .collect();
+        for m in &first_members {
+            assert!(singles.contains(m), "{} is not registered", m.display());
+        }
+        assert_eq!(n, 3 + ensembles + first_members.len());
     }
 
     /// `select = augmented` probes the clean scene (no test disturbance)
