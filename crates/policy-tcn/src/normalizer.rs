@@ -81,20 +81,34 @@ impl RunningNorm {
     /// that barely varies in the data seen (an image region that rarely
     /// holds a gate) is not blown up to unit variance.
     pub fn normalize_with_floor(&self, batch: &[f32], min_std: f64) -> Vec<f32> {
-        let d = self.dim();
-        let inv: Vec<f64> = self
-            .var
+        let inv = self.inv_std_with_floor(min_std);
+        let mut out = Vec::with_capacity(batch.len());
+        for row in batch.chunks(self.dim()) {
+            self.extend_normalized(row, &inv, &mut out);
+        }
+        out
+    }
+
+    /// The per-dimension factors [`RunningNorm::normalize_with_floor`]
+    /// multiplies by, `1 / max(std, min_std)`: computed once, they
+    /// normalise any number of rows ([`RunningNorm::extend_normalized`]).
+    pub fn inv_std_with_floor(&self, min_std: f64) -> Vec<f64> {
+        self.var
             .iter()
             .map(|v| 1.0 / (v + EPS).sqrt().max(min_std))
-            .collect();
-        batch
-            .iter()
-            .enumerate()
-            .map(|(i, &x)| {
-                let k = i % d;
-                (((x as f64 - self.mean[k]) * inv[k]) as f32).clamp(-CLIP, CLIP)
-            })
             .collect()
+    }
+
+    /// Appends `row` (at most [`RunningNorm::dim`] values) normalised with
+    /// the factors `inv` of [`RunningNorm::inv_std_with_floor`] to `out`:
+    /// the values [`RunningNorm::normalize_with_floor`] gives.
+    pub fn extend_normalized(&self, row: &[f32], inv: &[f64], out: &mut Vec<f32>) {
+        out.extend(
+            row.iter()
+                .zip(&self.mean)
+                .zip(inv)
+                .map(|((&x, &m), &i)| (((x as f64 - m) * i) as f32).clamp(-CLIP, CLIP)),
+        );
     }
 
     /// As tensors `obs_norm.mean`, `obs_norm.var`, `obs_norm.count`.
@@ -163,5 +177,42 @@ mod tests {
             assert!((n.mean[k] - m).abs() < 1e-3, "{k}: {} vs {m}", n.mean[k]);
             assert!((n.var[k] - v).abs() < 1e-2 * v, "{k}: {} vs {v}", n.var[k]);
         }
+    }
+
+    /// Row by row with the factors computed once, the values are the
+    /// per-element formula's: (x − mean) / max(std, floor), clipped.
+    #[test]
+    fn normalised_rows_equal_the_elementwise_formula() {
+        let data: Vec<f32> = (0..300)
+            .map(|i| ((i * 53 % 97) as f32) * 0.3 - 9.0)
+            .collect();
+        let mut n = RunningNorm::new(5);
+        n.update(&data[..150]);
+        n.var[4] = 1e-6; // a dimension that barely varies: the floor applies
+        let batch: Vec<f32> = data[150..].iter().map(|x| x * 40.0).collect();
+        for floor in [0.0, 0.5] {
+            let got = n.normalize_with_floor(&batch, floor);
+            assert_eq!(got.len(), batch.len());
+            for (i, (&g, &x)) in got.iter().zip(&batch).enumerate() {
+                let k = i % 5;
+                let want = ((x as f64 - n.mean[k]) / (n.var[k] + EPS).sqrt().max(floor)) as f32;
+                let want = want.clamp(-CLIP, CLIP);
+                assert!(
+                    (g - want).abs() <= 1e-6 * want.abs().max(1.0),
+                    "{i}: {g} vs {want}"
+                );
+            }
+            let mut rows = Vec::new();
+            let inv = n.inv_std_with_floor(floor);
+            for row in batch.chunks(5) {
+                n.extend_normalized(row, &inv, &mut rows);
+            }
+            assert_eq!(rows, got);
+        }
+        assert!(
+            n.normalize_with_floor(&batch, 0.0)
+                .iter()
+                .any(|v| v.abs() == CLIP)
+        );
     }
 }

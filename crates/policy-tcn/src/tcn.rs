@@ -407,12 +407,14 @@ impl TcnStudent {
                 got: format!("{} floats", windows.len()),
             });
         }
+        // The factors once per call, not once per step row.
+        let inv = self.norm.inv_std_with_floor(self.cfg.min_input_std);
         let mut out = Vec::with_capacity(windows.len());
         for row in windows.chunks_exact(c) {
             if row.iter().all(|v| *v == 0.0) {
                 out.extend_from_slice(row);
             } else {
-                out.extend(self.norm.normalize_with_floor(row, self.cfg.min_input_std));
+                self.norm.extend_normalized(row, &inv, &mut out);
             }
         }
         let b = windows.len() / (h * c);
