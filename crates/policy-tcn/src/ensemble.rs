@@ -214,10 +214,13 @@ impl StudentEnsemble {
     }
 
     /// Each member's actions from its current histories, member-major
-    /// (`members × n × 4`).
+    /// (`members × n × 4`). The members run side by side on rayon's
+    /// threads; each member's actions are the same whichever thread runs
+    /// it, and they come back in member order.
     pub fn member_actions(&self) -> Result<Vec<Vec<f32>>> {
+        use rayon::prelude::*;
         self.members
-            .iter()
+            .par_iter()
             .zip(&self.histories)
             .map(|(m, h)| {
                 let x = m.normalized_windows(&h.windows())?;

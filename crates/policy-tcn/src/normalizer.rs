@@ -102,7 +102,18 @@ impl RunningNorm {
     /// Appends `row` (at most [`RunningNorm::dim`] values) normalised with
     /// the factors `inv` of [`RunningNorm::inv_std_with_floor`] to `out`:
     /// the values [`RunningNorm::normalize_with_floor`] gives.
+    ///
+    /// # Panics
+    /// If `row` is longer than [`RunningNorm::dim`] or `inv` is not of that
+    /// length: values would be dropped.
     pub fn extend_normalized(&self, row: &[f32], inv: &[f64], out: &mut Vec<f32>) {
+        assert!(
+            row.len() <= self.dim() && inv.len() == self.dim(),
+            "extend_normalized: a row of {} values and {} factors for a normaliser of {} dimensions",
+            row.len(),
+            inv.len(),
+            self.dim()
+        );
         out.extend(
             row.iter()
                 .zip(&self.mean)
