@@ -26,7 +26,11 @@
 //! `--out` (default `runs/<recipe>.toml`), keeps members already trained
 //! with that card (an interrupted member, which left only its `.partial`
 //! checkpoint, is trained again), and writes the ensemble file `--out` that `race` and
-//! `reproduce` fly with the members' mean action.
+//! `reproduce` fly with the members' mean action. `--jobs N` trains up to
+//! N members side by side, each on a thread pool of its own: the same
+//! members, sooner on two cores than one after another with
+//! `--grad-shards 2` (three circle members' first rounds took 95 s side by
+//! side, one alone in two slices 41 s).
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
@@ -58,6 +62,13 @@ struct Cli {
     /// (`round-<r>.safetensors`), to compare selection rules afterwards.
     #[arg(long)]
     save_rounds: Option<PathBuf>,
+    /// An ensemble recipe: train up to this many members side by side,
+    /// each with its own thread pool (members equal to those trained one
+    /// after another; on two cores, `--jobs 3` with one gradient slice
+    /// each was about 1.3 times faster than one after another with
+    /// `--grad-shards 2`).
+    #[arg(long, default_value_t = 1)]
+    jobs: usize,
     #[command(flatten)]
     overrides: StudentOverrides,
 }
@@ -79,9 +90,17 @@ fn main() -> Result<()> {
             &out,
             cli.save_rounds.as_deref(),
             cli.force,
+            cli.jobs,
         )?;
         println!("{} members -> {}", members.len(), out.display());
         return Ok(());
+    }
+    if cli.jobs != 1 {
+        anyhow::bail!(
+            "--jobs {} trains an ensemble's members side by side; {} is a single student's recipe",
+            cli.jobs,
+            file.display()
+        );
     }
     let recipe: StudentRecipe = load(&file, &cli.overrides)?;
     let out = cli

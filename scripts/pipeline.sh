@@ -3,12 +3,16 @@
 # student was made: teacher (PPO), encoder dataset, encoder (detection +
 # BYOL), the student ensemble (DAgger, three or six members), then the race.
 #
-#   bash scripts/pipeline.sh [track] [--grad-shards N] [train_student flags…]
+#   bash scripts/pipeline.sh [track] [--grad-shards N] [--jobs N] [train_student flags…]
 #
-# (default track: circle), e.g. `bash scripts/pipeline.sh figure8
-# --grad-shards 2`: `--grad-shards N` computes every minibatch's gradients
-# of the encoder and of the student members in N slices side by side
-# (equal to one slice's up to rounding, faster on two cores). Every stage runs
+# (default track: circle), e.g. `bash scripts/pipeline.sh splits
+# --grad-shards 2 --jobs 3`: `--grad-shards N` computes every minibatch's
+# gradients of the encoder (and, with `--jobs 1`, of the student members)
+# in N slices side by side (equal to one slice's up to rounding, faster on
+# two cores); `--jobs N` trains up to N student members side by side, each
+# on one thread pool of its own and with one gradient slice, as its recipe
+# says (the members equal those trained one after another; on two cores
+# faster than one after another in two slices). Every stage runs
 # the recipe of the track's shipped model (`configs/recipes/`):
 #
 #   circle   teacher-circle-racing-line
@@ -33,11 +37,16 @@ set -euo pipefail
 track="${1:-circle}"
 shift || true
 shard_flags=()
+jobs=1
 student_flags=()
 while (($#)); do
   if [[ "$1" == --grad-shards ]]; then
     (($# >= 2)) || { echo "--grad-shards needs a value" >&2; exit 2; }
     shard_flags=(--grad-shards "$2")
+    shift 2
+  elif [[ "$1" == --jobs ]]; then
+    (($# >= 2)) || { echo "--jobs needs a value" >&2; exit 2; }
+    jobs="$2"
     shift 2
   else
     student_flags+=("$1")
@@ -85,9 +94,12 @@ stage dataset ex encoder_dataset --recipe configs/recipes/encoder-96-s1.toml --d
   --flight-teachers "$track=$teacher" --preview "$dir/encoder_dataset-preview.png"
 stage encoder ex train_encoder --recipe configs/recipes/encoder-96-s1.toml --data "$dir/data" \
   --out "$dir/encoder.safetensors" "${shard_flags[@]}"
+# Members side by side keep their recipe's one gradient slice.
+member_flags=(--jobs "$jobs")
+((jobs > 1)) || member_flags+=("${shard_flags[@]}")
 stage student ex train_student --recipe "configs/recipes/$student.toml" \
   --teacher "$teacher" --encoder "$dir/encoder.safetensors" --out "$dir/student.toml" \
-  "${shard_flags[@]}" "${student_flags[@]}"
+  "${member_flags[@]}" "${student_flags[@]}"
 total=$((SECONDS - t_start))
 stage race ex race --track "$track" --weights "$dir/student.toml"
 {
@@ -95,6 +107,7 @@ stage race ex race --track "$track" --weights "$dir/student.toml"
   echo "  \"track\": \"$track\","
   echo "  \"student_recipe\": \"$student\","
   printf '  "grad_shards_flags": "%s",\n' "${shard_flags[*]}"
+  printf '  "member_flags": "%s",\n' "${member_flags[*]}"
   printf '  "student_flags": "%s",\n' "${student_flags[*]}"
   echo "  \"git_revision_at_start\": \"$rev\","
   for s in "${stages[@]}"; do echo "  $s,"; done

@@ -235,6 +235,20 @@ pub fn train(
     csv: &Path,
     rounds_dir: Option<&Path>,
 ) -> Result<StudentOutcome> {
+    train_labelled(recipe, registry, out, csv, rounds_dir, None)
+}
+
+/// [`train`], with every printed line prefixed by `label` and no progress
+/// bar when a label is given (members trained side by side share the
+/// terminal).
+fn train_labelled(
+    recipe: &StudentRecipe,
+    registry: &Registry,
+    out: &Path,
+    csv: &Path,
+    rounds_dir: Option<&Path>,
+    label: Option<&str>,
+) -> Result<StudentOutcome> {
     let s = setup(recipe, registry)?;
     let teacher = MlpActorCritic::load(&s.teacher_path)?;
     let encoder = Encoder::load(&s.encoder_path)?;
@@ -253,8 +267,9 @@ pub fn train(
         log,
         "round,beta,samples,action_loss,latent_loss,fresh_action_loss,episodes,finished,teacher_share,disturbed_share,noisy_share,rollout_steps_per_s,eval_successes,eval_lap_time_s,probe_successes,wall_s,rollout_s,fit_s,eval_s"
     )?;
+    let prefix = label.map(|l| format!("[{l}] ")).unwrap_or_default();
     println!(
-        "track {}: teacher {}, encoder {} (z = {}), {} rounds × {} envs × {} steps, λ = {}",
+        "{prefix}track {}: teacher {}, encoder {} (z = {}), {} rounds × {} envs × {} steps, λ = {}",
         s.track.name,
         s.teacher_path.display(),
         s.encoder_path.display(),
@@ -264,7 +279,11 @@ pub fn train(
         s.dagger.steps_per_round,
         recipe.lambda
     );
-    let bar = ProgressBar::new(recipe.rounds as u64);
+    let bar = if label.is_some() {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(recipe.rounds as u64)
+    };
     let t0 = Instant::now();
     let command = crate::manifest::command_line();
     let mut best: Option<(EvalReport, usize)> = None;
@@ -317,7 +336,7 @@ pub fn train(
         )?;
         log.flush()?;
         let line = format!(
-            "round {r}: β {:.2} samples {} L_A {:.4} L_E {:.4} fresh L_A {:.4} | {}/{} finished, teacher {:.0} % | {:.0} steps/s | eval {}/10 lap {:?} probes {}/{} | rollout {:.0} s, fit {:.0} s, eval {:.0} s | {:.0} s",
+            "{prefix}round {r}: β {:.2} samples {} L_A {:.4} L_E {:.4} fresh L_A {:.4} | {}/{} finished, teacher {:.0} % | {:.0} steps/s | eval {}/10 lap {:?} probes {}/{} | rollout {:.0} s, fit {:.0} s, eval {:.0} s | {:.0} s",
             st.beta,
             st.samples,
             st.action_loss,
@@ -631,6 +650,21 @@ fn is_member_of(path: &Path, recipe: &StudentRecipe, registry: &Registry) -> Res
 /// only its [`partial_path`] and is trained again); one with another card is an error
 /// unless `force`. `--seed` cannot be overridden (the recipe lists the
 /// seeds). Returns the members' paths.
+///
+/// With `jobs > 1`, up to `jobs` members train side by side, each on its
+/// own thread with its own rayon pool of `cores / jobs` threads (at least
+/// one) and its own renderer; their lines are prefixed with the member's
+/// name. A member's weights do not depend on this: a seeded run is the
+/// same for any thread count, so each member equals the one trained alone
+/// (test `members_side_by_side_equal_members_one_after_another`). On
+/// two cores, DAgger's small matrix products keep one process per core
+/// busier than two threads on one member's minibatch: three circle
+/// members, each a one-thread process, ran their first round together in
+/// 95 s (32 s a member), against 41 s for one member alone with its
+/// gradients in two slices (`grad_shards = 2`; 2-vCPU AMD EPYC).
+/// Should a member fail, the members already started finish, no new one
+/// starts, and the first error is returned; the ensemble file is written
+/// only once every member is trained.
 pub fn train_ensemble(
     file: &Path,
     overrides: &StudentOverrides,
@@ -638,7 +672,11 @@ pub fn train_ensemble(
     out: &Path,
     rounds_dir: Option<&Path>,
     force: bool,
+    jobs: usize,
 ) -> Result<Vec<PathBuf>> {
+    if jobs == 0 {
+        bail!("--jobs must be at least 1 (members trained side by side)");
+    }
     let ens = EnsembleRecipe::load(file)?;
     if overrides.seed.is_some() {
         bail!(
@@ -690,7 +728,9 @@ pub fn train_ensemble(
         }
         bases.push((member_file, base, teacher));
     }
+    // The members in the recipe's order; those to train are `todo`.
     let mut members = Vec::new();
+    let mut todo = Vec::new();
     for (g, (member_file, base, _)) in groups.iter().zip(&bases) {
         let stem = member_file
             .file_stem()
@@ -735,18 +775,86 @@ pub fn train_ensemble(
                     d.join(format!("{stem}-s{seed}"))
                 }
             });
-            train(
-                &recipe,
-                registry,
-                &path,
-                &super::log_path(&path),
-                rounds.as_deref(),
-            )?;
+            todo.push(MemberRun {
+                recipe,
+                path: path.clone(),
+                rounds,
+                label: format!("{stem} s{seed}"),
+            });
             members.push(path);
         }
     }
+    run_members(&todo, registry, jobs)?;
     write_ensemble_file(out, file, &members)?;
     Ok(members)
+}
+
+/// One member of an ensemble to train ([`train_ensemble`]).
+struct MemberRun {
+    recipe: StudentRecipe,
+    path: PathBuf,
+    rounds: Option<PathBuf>,
+    label: String,
+}
+
+/// Trains `todo`, one after another (`jobs = 1`) or up to `jobs` side by
+/// side, each with a rayon pool of its own.
+fn run_members(todo: &[MemberRun], registry: &Registry, jobs: usize) -> Result<()> {
+    let one = |m: &MemberRun, label: Option<&str>| {
+        train_labelled(
+            &m.recipe,
+            registry,
+            &m.path,
+            &super::log_path(&m.path),
+            m.rounds.as_deref(),
+            label,
+        )
+        .with_context(|| format!("member {} ({})", m.label, m.path.display()))
+        .map(|_| ())
+    };
+    let jobs = jobs.min(todo.len());
+    if jobs <= 1 {
+        return todo.iter().try_for_each(|m| one(m, None));
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = (cores / jobs).max(1);
+    println!(
+        "{} members, {jobs} side by side, {threads} thread(s) each",
+        todo.len()
+    );
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let failed = std::sync::atomic::AtomicBool::new(false);
+    let results: Vec<Result<()>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..jobs)
+            .map(|_| {
+                scope.spawn(|| -> Result<()> {
+                    let pool = rayon::ThreadPoolBuilder::new()
+                        .num_threads(threads)
+                        .build()
+                        .context("building a member's thread pool")?;
+                    use std::sync::atomic::Ordering::SeqCst;
+                    while !failed.load(SeqCst) {
+                        let Some(m) = todo.get(next.fetch_add(1, SeqCst)) else {
+                            break;
+                        };
+                        if let Err(e) = pool.install(|| one(m, Some(&m.label))) {
+                            failed.store(true, SeqCst);
+                            return Err(e);
+                        }
+                    }
+                    Ok(())
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .map(|w| {
+                w.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a member's thread panicked")))
+            })
+            .collect()
+    });
+    results.into_iter().collect()
 }
 
 /// Writes the ensemble file `out` listing `members` (by file name when
@@ -808,19 +916,19 @@ mod tests {
         std::fs::copy(&shipped, dir.join("student-splits-unseen.safetensors")).unwrap();
         let out = dir.join("ens.toml");
         let none = StudentOverrides::default();
-        let m = train_ensemble(&file, &none, &r, &out, None, false).unwrap();
+        let m = train_ensemble(&file, &none, &r, &out, None, false, 1).unwrap();
         assert_eq!(m, vec![dir.join("student-splits-unseen.safetensors")]);
         assert_eq!(crate::models::student_members(&out).unwrap(), m);
         // Another recipe's student under a member's name is not kept.
         let circle = r.weights(r.get("student-circle-unseen").unwrap());
         std::fs::copy(&circle, dir.join("student-splits-unseen.safetensors")).unwrap();
-        let e = train_ensemble(&file, &none, &r, &out, None, false).unwrap_err();
+        let e = train_ensemble(&file, &none, &r, &out, None, false, 1).unwrap_err();
         assert!(format!("{e:#}").contains("--force"), "{e:#}");
         let seeded = StudentOverrides {
             seed: Some(3),
             ..Default::default()
         };
-        let e = train_ensemble(&file, &seeded, &r, &out, None, false).unwrap_err();
+        let e = train_ensemble(&file, &seeded, &r, &out, None, false, 1).unwrap_err();
         assert!(format!("{e:#}").contains("--seed"), "{e:#}");
         // Members of another teacher's recipe are refused before training.
         let mixed = dir.join("mixed-recipe.toml");
@@ -836,7 +944,7 @@ mod tests {
             ),
         )
         .unwrap();
-        let e = train_ensemble(&mixed, &none, &r, &out, None, false).unwrap_err();
+        let e = train_ensemble(&mixed, &none, &r, &out, None, false, 1).unwrap_err();
         assert!(format!("{e:#}").contains("different teachers"), "{e:#}");
         // Two member recipes of one file name would give members one name.
         let twin = dir.join("twin");
@@ -851,10 +959,18 @@ mod tests {
             ),
         )
         .unwrap();
-        let e = train_ensemble(&twins, &none, &r, &out, None, false).unwrap_err();
+        let e = train_ensemble(&twins, &none, &r, &out, None, false, 1).unwrap_err();
         assert!(format!("{e:#}").contains("share names"), "{e:#}");
-        let e = train_ensemble(&file, &none, &r, &dir.join("ens.safetensors"), None, false)
-            .unwrap_err();
+        let e = train_ensemble(
+            &file,
+            &none,
+            &r,
+            &dir.join("ens.safetensors"),
+            None,
+            false,
+            1,
+        )
+        .unwrap_err();
         assert!(format!("{e:#}").contains(".toml"), "{e:#}");
     }
 
@@ -895,6 +1011,63 @@ mod tests {
         ] {
             assert!(!dir.join(n).exists(), "{n} left behind");
         }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Members trained side by side (`jobs = 2`, a one-thread pool each)
+    /// are, tensor for tensor, the members trained one after another on
+    /// the global pool; the two seeds' members differ.
+    #[test]
+    fn members_side_by_side_equal_members_one_after_another() {
+        let r = Registry::shipped().unwrap();
+        let recipes = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/recipes");
+        let member = recipes.join("student-circle-unseen-96-noise.toml");
+        let dir = std::env::temp_dir().join(format!("vr-jobs-{}", std::process::id()));
+        let file = dir.join("ens-recipe.toml");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            &file,
+            format!(
+                "member_recipe = {:?}\nseeds = [0, 1]\n",
+                member.display().to_string()
+            ),
+        )
+        .unwrap();
+        let tiny = StudentOverrides {
+            rounds: Some(1),
+            envs: Some(2),
+            steps: Some(12),
+            updates: Some(3),
+            ..Default::default()
+        };
+        let trained = |sub: &str, jobs: usize| {
+            let out = dir.join(sub).join("ens.toml");
+            std::fs::create_dir_all(out.parent().unwrap()).unwrap();
+            train_ensemble(&file, &tiny, &r, &out, None, false, jobs).unwrap()
+        };
+        let tensors = |p: &Path| {
+            let mut t: Vec<(String, Vec<f64>)> =
+                candle_core::safetensors::load(p, &candle_core::Device::Cpu)
+                    .unwrap()
+                    .into_iter()
+                    .map(|(k, v)| {
+                        let v = v.flatten_all().unwrap();
+                        let v = v.to_dtype(candle_core::DType::F64).unwrap();
+                        (k, v.to_vec1::<f64>().unwrap())
+                    })
+                    .collect();
+            t.sort_by(|a, b| a.0.cmp(&b.0));
+            t
+        };
+        let one_by_one = trained("one-by-one", 1);
+        let side_by_side = trained("side-by-side", 2);
+        assert_eq!(one_by_one.len(), 2);
+        for (a, b) in one_by_one.iter().zip(&side_by_side) {
+            assert_eq!(a.file_name(), b.file_name());
+            assert_eq!(tensors(a), tensors(b), "{}", a.display());
+        }
+        assert_ne!(tensors(&one_by_one[0]), tensors(&one_by_one[1]));
+        assert!(train_ensemble(&file, &tiny, &r, &dir.join("x.toml"), None, false, 0).is_err());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
