@@ -29,8 +29,8 @@
 //! `reproduce` fly with the members' mean action. `--jobs N` trains up to
 //! N members side by side, each on a thread pool of its own: the same
 //! members, sooner on two cores than one after another with
-//! `--grad-shards 2` (three circle members' first rounds took 95 s side by
-//! side, one alone in two slices 41 s).
+//! `--grad-shards 2` (three circle members' first rounds took 98 s side by
+//! side, one alone in two slices 40–46 s).
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;
@@ -64,8 +64,8 @@ struct Cli {
     save_rounds: Option<PathBuf>,
     /// An ensemble recipe: train up to this many members side by side,
     /// each with its own thread pool (members equal to those trained one
-    /// after another; on two cores, `--jobs 3` with one gradient slice
-    /// each was about 1.3 times faster than one after another with
+    /// after another; on two cores, with `--jobs 3` and one gradient
+    /// slice each a member's round took 0.71–0.82 of one alone with
     /// `--grad-shards 2`).
     #[arg(long, default_value_t = 1)]
     jobs: usize,

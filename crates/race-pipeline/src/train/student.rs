@@ -659,9 +659,10 @@ fn is_member_of(path: &Path, recipe: &StudentRecipe, registry: &Registry) -> Res
 /// (test `members_side_by_side_equal_members_one_after_another`). On
 /// two cores, DAgger's small matrix products keep one process per core
 /// busier than two threads on one member's minibatch: three circle
-/// members, each a one-thread process, ran their first round together in
-/// 95 s (32 s a member), against 41 s for one member alone with its
-/// gradients in two slices (`grad_shards = 2`; 2-vCPU AMD EPYC).
+/// members side by side ran their first round together in 98 s (33 s a
+/// member; as three separate processes 108 s), against 40–46 s for one
+/// member alone with its gradients in two slices (`grad_shards = 2`;
+/// 2-vCPU AMD EPYC, back to back).
 /// Should a member fail, the members already started finish, no new one
 /// starts, and the first error is returned; the ensemble file is written
 /// only once every member is trained.
