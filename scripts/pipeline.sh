@@ -3,16 +3,20 @@
 # student was made: teacher (PPO), encoder dataset, encoder (detection +
 # BYOL), the student ensemble (DAgger, three or six members), then the race.
 #
-#   bash scripts/pipeline.sh [track] [--grad-shards N] [--jobs N] [train_student flags…]
+#   bash scripts/pipeline.sh [track] [--grad-shards N] [--jobs N]
+#     [--teacher-grad-shards N] [train_student flags…]
 #
 # (default track: circle), e.g. `bash scripts/pipeline.sh splits
-# --grad-shards 2 --jobs 3`: `--grad-shards N` computes every minibatch's
+# --grad-shards 2 --jobs 3 --teacher-grad-shards 2`: `--grad-shards N` computes every minibatch's
 # gradients of the encoder (and, with `--jobs 1`, of the student members)
 # in N slices side by side (equal to one slice's up to rounding, faster on
 # two cores); `--jobs N` trains up to N student members side by side, each
 # on one thread pool of its own and with one gradient slice, as its recipe
 # says (the members equal those trained one after another; on two cores
-# faster than one after another in two slices). Every stage runs
+# faster than one after another in two slices); `--teacher-grad-shards N`
+# does the same for every PPO minibatch of the teachers (their recipes
+# say one slice, which the shipped teachers were trained with: with N > 1
+# the teachers differ from them by rounding). Every stage runs
 # the recipe of the track's shipped model (`configs/recipes/`):
 #
 #   circle   teacher-circle-racing-line
@@ -37,12 +41,17 @@ set -euo pipefail
 track="${1:-circle}"
 shift || true
 shard_flags=()
+teacher_flags=()
 jobs=1
 student_flags=()
 while (($#)); do
   if [[ "$1" == --grad-shards ]]; then
     (($# >= 2)) || { echo "--grad-shards needs a value" >&2; exit 2; }
     shard_flags=(--grad-shards "$2")
+    shift 2
+  elif [[ "$1" == --teacher-grad-shards ]]; then
+    (($# >= 2)) || { echo "--teacher-grad-shards needs a value" >&2; exit 2; }
+    teacher_flags=(--grad-shards "$2")
     shift 2
   elif [[ "$1" == --jobs ]]; then
     (($# >= 2)) || { echo "--jobs needs a value" >&2; exit 2; }
@@ -86,7 +95,8 @@ t_start=$SECONDS
 # A fine-tuning recipe starts from the teacher of the stage before.
 init=()
 for t in "${teachers[@]}"; do
-  stage "$t" ex train_teacher --recipe "configs/recipes/$t.toml" "${init[@]}" --out "$dir/$t.safetensors"
+  stage "$t" ex train_teacher --recipe "configs/recipes/$t.toml" "${init[@]}" \
+    --out "$dir/$t.safetensors" "${teacher_flags[@]}"
   init=(--init "$dir/$t.safetensors")
 done
 teacher="$dir/${teachers[-1]}.safetensors"
@@ -107,6 +117,7 @@ stage race ex race --track "$track" --weights "$dir/student.toml"
   echo "  \"track\": \"$track\","
   echo "  \"student_recipe\": \"$student\","
   printf '  "grad_shards_flags": "%s",\n' "${shard_flags[*]}"
+  printf '  "teacher_flags": "%s",\n' "${teacher_flags[*]}"
   printf '  "member_flags": "%s",\n' "${member_flags[*]}"
   printf '  "student_flags": "%s",\n' "${student_flags[*]}"
   echo "  \"git_revision_at_start\": \"$rev\","

@@ -173,6 +173,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         max_grad_norm: 0.5,
         target_kl: None,
         normalize_advantages: true,
+        grad_shards: 1,
     };
     let mut ppo = Ppo::new(model, cfg, args.seed)?;
     let t0 = Instant::now();

@@ -54,6 +54,12 @@ pub struct PpoConfig {
     pub target_kl: Option<f32>,
     /// Normalise advantages per minibatch (default: true).
     pub normalize_advantages: bool,
+    /// Slices of each minibatch whose gradients run side by side on rayon's
+    /// pool (default: 1, candle's backward of the whole minibatch). The
+    /// update equals one slice's up to rounding and does not depend on the
+    /// thread count; on two cores 2 slices speed the update up
+    /// (`IterationLog::update_samples_per_s` measures it).
+    pub grad_shards: usize,
 }
 
 impl Default for PpoConfig {
@@ -74,6 +80,7 @@ impl Default for PpoConfig {
             max_grad_norm: 0.5,
             target_kl: Some(0.05),
             normalize_advantages: true,
+            grad_shards: 1,
         }
     }
 }
@@ -96,6 +103,9 @@ impl PpoConfig {
         }
         if self.epochs == 0 || self.minibatch == 0 {
             return bad("epochs/minibatch");
+        }
+        if self.grad_shards == 0 || self.grad_shards > self.minibatch {
+            return bad("grad_shards (1 ..= minibatch)");
         }
         if !(self.lr > 0.0 && self.lr.is_finite()) {
             return bad("lr");
@@ -224,7 +234,7 @@ impl<A: ActorCritic + std::fmt::Debug> std::fmt::Debug for Ppo<A> {
     }
 }
 
-impl<A: ActorCritic> Ppo<A> {
+impl<A: ActorCritic + Sync> Ppo<A> {
     /// A trainer for `model`; `seed` drives action sampling and shuffling.
     pub fn new(model: A, cfg: PpoConfig, seed: u64) -> Result<Self> {
         cfg.validate()?;
@@ -417,38 +427,29 @@ impl<A: ActorCritic> Ppo<A> {
                     if self.cfg.normalize_advantages {
                         ad = normalize_advantages(&ad)?;
                     }
-                    let (mean, value) = self.model.forward(&o)?;
-                    let log_std = self.model.log_std();
-                    let lp = gaussian_log_prob(&mean, log_std, &a)?;
-                    let log_ratio = (&lp - &old_lp)?;
-                    let (policy_loss, ratio) =
-                        clipped_surrogate_loss(&lp, &old_lp, &ad, self.cfg.clip)?;
-                    let value_loss = value_loss(&value, &old_v, &r, self.cfg.value_clip)?;
-                    let entropy = gaussian_entropy(log_std)?;
-                    let loss = ((&policy_loss + (&value_loss * self.cfg.vf_coef as f64)?)?
-                        - (&entropy * self.cfg.ent_coef as f64)?)?;
-                    let loss_v: f32 = loss.to_scalar()?;
-                    if !loss_v.is_finite() {
+                    let batch = Minibatch {
+                        obs: o,
+                        actions: a,
+                        old_logp: old_lp,
+                        advantages: ad,
+                        returns: r,
+                        old_values: old_v,
+                    };
+                    let part = minibatch_grads(&self.model, &self.cfg, &batch)?;
+                    if !part.loss.is_finite() {
                         return Err(PpoError::NonFiniteLoss {
                             iteration: it,
-                            value: loss_v,
+                            value: part.loss,
                         });
                     }
-                    let mut grads = loss.backward()?;
+                    let mut grads = part.grads;
                     clip_grad_norm(&mut grads, &vars, self.cfg.max_grad_norm)?;
                     self.opt.step(&grads)?;
-                    // Diagnostics.
-                    let kl: f32 = ((&ratio - 1.0)? - &log_ratio)?.mean_all()?.to_scalar()?;
-                    let cf: f32 = (ratio - 1.0)?
-                        .abs()?
-                        .gt(self.cfg.clip as f64)?
-                        .to_dtype(candle_core::DType::F32)?
-                        .mean_all()?
-                        .to_scalar()?;
-                    pl_sum += policy_loss.to_scalar::<f32>()?;
-                    vl_sum += value_loss.to_scalar::<f32>()?;
+                    let kl = part.approx_kl;
+                    pl_sum += part.policy_loss;
+                    vl_sum += part.value_loss;
                     kl_sum += kl;
-                    cf_sum += cf;
+                    cf_sum += part.clip_fraction;
                     count += 1;
                     samples += chunk.len();
                     epoch_kl += kl;
@@ -506,6 +507,140 @@ impl<A: ActorCritic> Ppo<A> {
         }
         Ok(logs)
     }
+}
+
+/// One minibatch of a PPO update, as tensors whose first dimension is the
+/// sample (advantages already normalised, if the config says so).
+struct Minibatch {
+    obs: Tensor,
+    actions: Tensor,
+    old_logp: Tensor,
+    advantages: Tensor,
+    returns: Tensor,
+    old_values: Tensor,
+}
+
+impl Minibatch {
+    fn len(&self) -> Result<usize> {
+        Ok(self.obs.dims2()?.0)
+    }
+
+    /// Rows `start .. start + len`.
+    fn narrow(&self, start: usize, len: usize) -> Result<Self> {
+        let n = |t: &Tensor| t.narrow(0, start, len);
+        Ok(Self {
+            obs: n(&self.obs)?,
+            actions: n(&self.actions)?,
+            old_logp: n(&self.old_logp)?,
+            advantages: n(&self.advantages)?,
+            returns: n(&self.returns)?,
+            old_values: n(&self.old_values)?,
+        })
+    }
+}
+
+/// The gradients of one minibatch's PPO loss and its diagnostics.
+struct MinibatchGrads {
+    grads: candle_core::backprop::GradStore,
+    loss: f32,
+    policy_loss: f32,
+    value_loss: f32,
+    approx_kl: f32,
+    clip_fraction: f32,
+}
+
+/// The PPO loss of `batch` and its gradients: with
+/// [`PpoConfig::grad_shards`] = 1 candle's backward of the whole
+/// minibatch; with `S` > 1 the minibatch cut into `S` even slices
+/// ([`learn_core::even_slices`]) whose gradients run side by side on
+/// rayon's pool and are summed in slice order, each weighted by its share
+/// of the rows. Every term of the loss is a mean over the rows (the
+/// entropy a constant of them), so the weighted sum is the whole
+/// minibatch's gradient up to rounding; the slices depend on `S` alone,
+/// never on the thread count, so seeded runs stay reproducible.
+fn minibatch_grads<A: ActorCritic + Sync>(
+    model: &A,
+    cfg: &PpoConfig,
+    batch: &Minibatch,
+) -> Result<MinibatchGrads> {
+    use rayon::prelude::*;
+    let rows = batch.len()?;
+    let shards = cfg.grad_shards.clamp(1, rows.max(1));
+    if shards == 1 {
+        return slice_grads(model, cfg, batch);
+    }
+    let spans = learn_core::even_slices(rows, shards);
+    let parts = spans
+        .par_iter()
+        .map(|&(start, len)| slice_grads(model, cfg, &batch.narrow(start, len)?))
+        .collect::<Result<Vec<_>>>()?;
+    let weights: Vec<f32> = spans
+        .iter()
+        .map(|&(_, len)| len as f32 / rows as f32)
+        .collect();
+    let mut grads = candle_core::backprop::GradStore::default();
+    for var in model.vars() {
+        let mut sum: Option<Tensor> = None;
+        for (part, &w) in parts.iter().zip(&weights) {
+            let Some(g) = part.grads.get(var.as_tensor()) else {
+                continue;
+            };
+            let g = (g * w as f64)?;
+            sum = Some(match sum {
+                Some(acc) => (acc + g)?,
+                None => g,
+            });
+        }
+        if let Some(g) = sum {
+            grads.insert(var.as_tensor(), g);
+        }
+    }
+    let mean = |f: fn(&MinibatchGrads) -> f32| -> f32 {
+        parts.iter().zip(&weights).map(|(p, w)| w * f(p)).sum()
+    };
+    Ok(MinibatchGrads {
+        loss: mean(|p| p.loss),
+        policy_loss: mean(|p| p.policy_loss),
+        value_loss: mean(|p| p.value_loss),
+        approx_kl: mean(|p| p.approx_kl),
+        clip_fraction: mean(|p| p.clip_fraction),
+        grads,
+    })
+}
+
+/// Candle's backward of the PPO loss of all of `batch`.
+fn slice_grads<A: ActorCritic>(
+    model: &A,
+    cfg: &PpoConfig,
+    batch: &Minibatch,
+) -> Result<MinibatchGrads> {
+    let (mean, value) = model.forward(&batch.obs)?;
+    let log_std = model.log_std();
+    let lp = gaussian_log_prob(&mean, log_std, &batch.actions)?;
+    let log_ratio = (&lp - &batch.old_logp)?;
+    let (policy_loss, ratio) =
+        clipped_surrogate_loss(&lp, &batch.old_logp, &batch.advantages, cfg.clip)?;
+    let value_loss = value_loss(&value, &batch.old_values, &batch.returns, cfg.value_clip)?;
+    let entropy = gaussian_entropy(log_std)?;
+    let loss = ((&policy_loss + (&value_loss * cfg.vf_coef as f64)?)?
+        - (&entropy * cfg.ent_coef as f64)?)?;
+    let loss_v: f32 = loss.to_scalar()?;
+    let grads = loss.backward()?;
+    let kl: f32 = ((&ratio - 1.0)? - &log_ratio)?.mean_all()?.to_scalar()?;
+    let cf: f32 = (ratio - 1.0)?
+        .abs()?
+        .gt(cfg.clip as f64)?
+        .to_dtype(candle_core::DType::F32)?
+        .mean_all()?
+        .to_scalar()?;
+    Ok(MinibatchGrads {
+        grads,
+        loss: loss_v,
+        policy_loss: policy_loss.to_scalar()?,
+        value_loss: value_loss.to_scalar()?,
+        approx_kl: kl,
+        clip_fraction: cf,
+    })
 }
 
 /// Scales all gradients so their global l2 norm is at most `max_norm`;

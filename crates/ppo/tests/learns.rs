@@ -214,3 +214,93 @@ fn a_terminated_step_is_never_bootstrapped_even_when_also_truncated() {
         .unwrap()[0];
     assert!((v - 1.0).abs() < 0.2, "value {v}, expected 1");
 }
+
+/// Weights of `model`, variable by variable.
+fn weights(model: &MlpPolicy) -> Vec<Vec<f32>> {
+    model
+        .vars()
+        .iter()
+        .map(|v| {
+            v.as_tensor()
+                .flatten_all()
+                .and_then(|t| t.to_vec1())
+                .expect("f32 weights")
+        })
+        .collect()
+}
+
+/// Two iterations of PPO on the point mass with `shards` gradient slices,
+/// on a rayon pool of `threads` threads.
+fn two_iterations(shards: usize, threads: usize) -> (Vec<Vec<f32>>, Vec<ppo::IterationLog>) {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a rayon pool");
+    pool.install(|| {
+        let mut env = PointMass::new(16);
+        let cfg = PpoConfig {
+            rollout_steps: 25,
+            minibatch: 100,
+            epochs: 2,
+            lr: 3e-3,
+            target_kl: None,
+            grad_shards: shards,
+            ..Default::default()
+        };
+        let mut ppo = Ppo::new(mlp(2, 1, vec![16, 16]), cfg, 3).expect("a valid config");
+        let logs = ppo
+            .train(&mut env, 16 * 25 * 2, None, |_, _| Ok(Control::Continue))
+            .expect("training runs");
+        (weights(&ppo.model), logs)
+    })
+}
+
+/// A minibatch's gradients computed in slices side by side give the update
+/// of candle's backward of the whole minibatch up to rounding, whatever the
+/// slices (3 slices of 100 rows are 34, 33, 33: unequal weights).
+#[test]
+fn sliced_gradients_match_the_whole_minibatch_up_to_rounding() {
+    let (whole, logs1) = two_iterations(1, 2);
+    for shards in [2, 3] {
+        let (sliced, logs) = two_iterations(shards, 2);
+        let mut worst = 0.0f32;
+        for (a, b) in whole.iter().zip(&sliced) {
+            for (x, y) in a.iter().zip(b) {
+                worst = worst.max((x - y).abs() / x.abs().max(1e-2));
+            }
+        }
+        // Different weights, so the test can fail: the update moved them.
+        assert!(
+            whole != weights(&mlp(2, 1, vec![16, 16])),
+            "the update moved nothing"
+        );
+        assert!(worst < 1e-3, "{shards} slices: relative difference {worst}");
+        for (l1, l) in logs1.iter().zip(&logs) {
+            assert!(
+                (l1.policy_loss - l.policy_loss).abs() < 1e-4,
+                "{l1:?} vs {l:?}"
+            );
+            assert!((l1.value_loss - l.value_loss).abs() < 1e-3 * l1.value_loss.abs().max(1.0));
+            assert!((l1.approx_kl - l.approx_kl).abs() < 1e-5);
+        }
+    }
+}
+
+/// The slices are fixed by `grad_shards`, not by the pool: one thread and
+/// two threads give the same weights bit for bit.
+#[test]
+fn sliced_gradients_do_not_depend_on_the_thread_count() {
+    let (one, _) = two_iterations(2, 1);
+    let (two, _) = two_iterations(2, 2);
+    assert_eq!(one, two);
+}
+
+#[test]
+fn zero_gradient_slices_are_refused() {
+    let cfg = PpoConfig {
+        grad_shards: 0,
+        ..Default::default()
+    };
+    let r = Ppo::new(mlp(2, 1, vec![8]), cfg, 0);
+    assert!(matches!(&r, Err(ppo::PpoError::Config(m)) if m.contains("grad_shards")));
+}

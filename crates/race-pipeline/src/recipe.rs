@@ -253,6 +253,8 @@ recipe! {
         perception_velocity: f32,
         /// Share of the forward progress paid in proportion to how central the next gate is in the image, in [0, 1] (default 0, the paper's reward; `race_env::RewardConfig::perception_progress`).
         perception_progress: f32,
+        /// Slices of each PPO minibatch whose gradients run side by side (`ppo::PpoConfig::grad_shards`; default 1, candle's backward; each update equal up to rounding, so a run in slices is a different run of the same recipe).
+        grad_shards: usize,
     }
 }
 
@@ -289,6 +291,11 @@ impl Recipe for TeacherRecipe {
         check(self.minibatch >= 1, "minibatch", || {
             "must be at least 1".into()
         })?;
+        if let Some(k) = self.grad_shards {
+            check((1..=self.minibatch).contains(&k), "grad_shards", || {
+                format!("must be in 1 ..= minibatch ({}), got {k}", self.minibatch)
+            })?;
+        }
         if let Some(s) = self.episode_s {
             positive("episode_s", s)?;
         }

@@ -97,6 +97,7 @@ pub fn setup(recipe: &TeacherRecipe, registry: &Registry) -> Result<TeacherSetup
         minibatch: recipe.minibatch,
         epochs: recipe.epochs,
         lr: recipe.lr,
+        grad_shards: recipe.grad_shards.unwrap_or(1),
         ..Default::default()
     };
     let mut eval = EvalConfig::for_track(track.clone());
