@@ -1,6 +1,6 @@
 //! Train the state-based teacher with PPO from a recipe.
 //!
-//! `cargo run --release --example train_teacher -- --recipe teacher-circle [--steps N] [--track my.toml] [--out P] [--force]`
+//! `cargo run --release --example train_teacher -- --recipe teacher-circle [--steps N] [--track my.toml] [--grad-shards S] [--out P] [--force]`
 //!
 //! `--recipe` takes a recipe file (`configs/recipes/*.toml`) or a
 //! registered model's name (its recipe); every recipe field can be
@@ -9,7 +9,11 @@
 //! (weights and model card in one file, written atomically; an existing
 //! file is never overwritten without `--force`) at `--out` (default
 //! `runs/<recipe>.safetensors`), per-iteration CSV beside it. On this
-//! 2-core machine one million env steps take about a minute.
+//! 2-core machine one million env steps take 17–39 s (the machine's pace
+//! varies by day); `--grad-shards 2` computes each PPO minibatch's
+//! gradients in two slices side by side (`ppo::PpoConfig::grad_shards`,
+//! equal up to rounding): 0.69–0.78 × the time of one slice on the Split-S
+//! recipe.
 
 #[global_allocator]
 static GLOBAL: race_pipeline::ExampleAllocator = mimalloc::MiMalloc;

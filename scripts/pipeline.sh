@@ -16,7 +16,9 @@
 # faster than one after another in two slices); `--teacher-grad-shards N`
 # does the same for every PPO minibatch of the teachers (their recipes
 # say one slice, which the shipped teachers were trained with: with N > 1
-# the teachers differ from them by rounding). Every stage runs
+# the teachers are another run, 0.7-0.8 times the time; on Split-S one
+# such run raced 1.131 x the minimum lap against the shipped 1.091 x,
+# docs/teacher-speed.md). Every stage runs
 # the recipe of the track's shipped model (`configs/recipes/`):
 #
 #   circle   teacher-circle-racing-line
