@@ -9,7 +9,7 @@
 //! (weights and model card in one file, written atomically; an existing
 //! file is never overwritten without `--force`) at `--out` (default
 //! `runs/<recipe>.safetensors`), per-iteration CSV beside it. On this
-//! 2-core machine one million env steps take 17–39 s (the machine's pace
+//! 2-core machine one million env steps take 17–62 s (the machine's pace
 //! varies by day); `--grad-shards 2` computes each PPO minibatch's
 //! gradients in two slices side by side (`ppo::PpoConfig::grad_shards`,
 //! equal up to rounding): 0.69–0.78 × the time of one slice on the Split-S
