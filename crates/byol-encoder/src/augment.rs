@@ -24,6 +24,19 @@
 //! than half is marked occluded (ignored by the loss). The pieces of frames
 //! it scatters are what the test's blue boxes resemble; nothing of the test
 //! disturbances is rendered for it.
+//!
+//! Two more, off by default and not the paper's: BYOL's own colour
+//! augmentations (Grill et al. 2020, after SimCLR): **colour jitter**
+//! (`AugmentConfig::color_jitter_prob`; brightness, contrast and saturation
+//! factors drawn from `[1 − s, 1 + s]` and a hue rotation from
+//! `[−jitter_hue, jitter_hue]` of the wheel, applied in that order, as
+//! torchvision's `ColorJitter(0.4, 0.4, 0.2, 0.1)` in BYOL) and **random
+//! grayscale** (`AugmentConfig::grayscale_prob`, the image replaced by its
+//! luma, Rec. 601). They act on the whole image, before the random
+//! convolution, and draw from a generator of their own, so with both
+//! probabilities 0 a view is bit for bit what it was without them. BYOL's
+//! hue range (a tenth of the wheel) is a fifth of the test's hue shift
+//! (half the wheel); the grayscale views carry no hue at all.
 
 use gate_render::GateTruth;
 use rand::rngs::SmallRng;
@@ -32,7 +45,7 @@ use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-/// Settings of the two augmentations.
+/// Settings of the augmentations.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AugmentConfig {
@@ -56,6 +69,24 @@ pub struct AugmentConfig {
     pub min_paste_px: usize,
     /// Largest pasted rectangle side in pixels (default: 24).
     pub max_paste_px: usize,
+    /// Probability that a view gets colour jitter (default: 0, off as in
+    /// the paper; BYOL's is 0.8).
+    pub color_jitter_prob: f32,
+    /// Brightness jitter: the image is scaled by a factor drawn from
+    /// `[1 − s, 1 + s]` (default: 0.4, BYOL's).
+    pub jitter_brightness: f32,
+    /// Contrast jitter: the image is blended with its mean grey by a factor
+    /// drawn from `[1 − s, 1 + s]` (default: 0.4, BYOL's).
+    pub jitter_contrast: f32,
+    /// Saturation jitter: each pixel is blended with its luma by a factor
+    /// drawn from `[1 − s, 1 + s]` (default: 0.2, BYOL's).
+    pub jitter_saturation: f32,
+    /// Largest hue rotation, as a fraction of the hue wheel, drawn from
+    /// `[−h, h]` (default: 0.1, BYOL's; at most 0.5).
+    pub jitter_hue: f32,
+    /// Probability that a view is turned to grayscale (default: 0, off as
+    /// in the paper; BYOL's is 0.2).
+    pub grayscale_prob: f32,
 }
 
 impl Default for AugmentConfig {
@@ -70,7 +101,157 @@ impl Default for AugmentConfig {
             max_pastes: 3,
             min_paste_px: 8,
             max_paste_px: 24,
+            color_jitter_prob: 0.0,
+            jitter_brightness: 0.4,
+            jitter_contrast: 0.4,
+            jitter_saturation: 0.2,
+            jitter_hue: 0.1,
+            grayscale_prob: 0.0,
         }
+    }
+}
+
+impl AugmentConfig {
+    /// Checks the probabilities (in `[0, 1]`) and the jitter strengths
+    /// (brightness, contrast and saturation in `[0, 1]`, hue in
+    /// `[0, 0.5]`), naming the first field out of range.
+    pub fn validate(&self) -> crate::error::Result<()> {
+        let fields = [
+            ("random_conv_prob", self.random_conv_prob, 1.0),
+            ("cutout_prob", self.cutout_prob, 1.0),
+            ("paste_prob", self.paste_prob, 1.0),
+            ("color_jitter_prob", self.color_jitter_prob, 1.0),
+            ("grayscale_prob", self.grayscale_prob, 1.0),
+            ("jitter_brightness", self.jitter_brightness, 1.0),
+            ("jitter_contrast", self.jitter_contrast, 1.0),
+            ("jitter_saturation", self.jitter_saturation, 1.0),
+            ("jitter_hue", self.jitter_hue, 0.5),
+        ];
+        for (name, v, hi) in fields {
+            if !(v.is_finite() && (0.0..=hi).contains(&v)) {
+                return Err(crate::error::EncoderError::Config {
+                    field: name,
+                    reason: format!("(augmentation) must be in [0, {hi}], got {v}"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether colour jitter or grayscale can touch a view.
+    fn colours(&self) -> bool {
+        self.color_jitter_prob > 0.0 || self.grayscale_prob > 0.0
+    }
+}
+
+/// Rec. 601 luma of a linear RGB pixel.
+fn luma(p: &[f32]) -> f32 {
+    0.299 * p[0] + 0.587 * p[1] + 0.114 * p[2]
+}
+
+/// Rotates the hue of one RGB pixel in [0, 1] by `shift` of the wheel
+/// (HSV, as torchvision's `adjust_hue`), in place.
+fn rotate_hue(p: &mut [f32], shift: f32) {
+    let (r, g, b) = (p[0], p[1], p[2]);
+    let max = r.max(g).max(b);
+    let min = r.min(g).min(b);
+    let c = max - min;
+    if c <= 0.0 {
+        return;
+    }
+    let h6 = if max == r {
+        ((g - b) / c).rem_euclid(6.0)
+    } else if max == g {
+        (b - r) / c + 2.0
+    } else {
+        (r - g) / c + 4.0
+    };
+    let h6 = (h6 + 6.0 * shift).rem_euclid(6.0);
+    let x = c * (1.0 - ((h6 % 2.0) - 1.0).abs());
+    let (r1, g1, b1) = match h6 as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    p[0] = r1 + min;
+    p[1] = g1 + min;
+    p[2] = b1 + min;
+}
+
+/// Colour jitter of one `h×w×3` image in place: brightness, contrast,
+/// saturation and hue, each by a factor drawn from `cfg`'s ranges, in
+/// that order, clamped to [0, 1] after each (see the module docs).
+pub fn color_jitter(img: &mut [f32], cfg: &AugmentConfig, rng: &mut SmallRng) {
+    let mut factor = |s: f32| {
+        if s > 0.0 {
+            rng.random_range(1.0 - s..=1.0 + s)
+        } else {
+            1.0
+        }
+    };
+    let (fb, fc, fs) = (
+        factor(cfg.jitter_brightness),
+        factor(cfg.jitter_contrast),
+        factor(cfg.jitter_saturation),
+    );
+    let hue = if cfg.jitter_hue > 0.0 {
+        rng.random_range(-cfg.jitter_hue..=cfg.jitter_hue)
+    } else {
+        0.0
+    };
+    // A factor of exactly 1 (strength 0) leaves the image as it is.
+    if fb != 1.0 {
+        for v in img.iter_mut() {
+            *v = (*v * fb).clamp(0.0, 1.0);
+        }
+    }
+    if fc != 1.0 {
+        let n = (img.len() / 3).max(1) as f32;
+        let mean = img.chunks_exact(3).map(luma).sum::<f32>() / n;
+        for v in img.iter_mut() {
+            *v = (mean + fc * (*v - mean)).clamp(0.0, 1.0);
+        }
+    }
+    if fs != 1.0 {
+        for p in img.chunks_exact_mut(3) {
+            let y = luma(p);
+            for v in p.iter_mut() {
+                *v = (y + fs * (*v - y)).clamp(0.0, 1.0);
+            }
+        }
+    }
+    if hue != 0.0 {
+        for p in img.chunks_exact_mut(3) {
+            rotate_hue(p, hue);
+        }
+    }
+}
+
+/// Replaces every pixel of one `h×w×3` image by its luma, in place.
+pub fn grayscale(img: &mut [f32]) {
+    for p in img.chunks_exact_mut(3) {
+        let y = luma(p);
+        p.fill(y);
+    }
+}
+
+/// Colour jitter and grayscale of view `i`, each with its probability,
+/// from a generator of their own (nothing is drawn when both are off).
+fn jitter_colours(img: &mut [f32], cfg: &AugmentConfig, seed: u64, i: usize) {
+    if !cfg.colours() {
+        return;
+    }
+    let mut rng = SmallRng::seed_from_u64(
+        seed ^ 0x0C01_0B11_7EA5_E5ED ^ (i as u64).wrapping_mul(0xA24B_AED4_963E_E407),
+    );
+    if rng.random::<f32>() < cfg.color_jitter_prob {
+        color_jitter(img, cfg, &mut rng);
+    }
+    if rng.random::<f32>() < cfg.grayscale_prob {
+        grayscale(img);
     }
 }
 
@@ -144,8 +325,8 @@ pub fn cutout_color(img: &mut [f32], h: usize, w: usize, cfg: &AugmentConfig, rn
 
 /// One augmented view of every image of an `[n, h, w, 3]` batch; image `i`
 /// draws from a generator seeded by `(seed, i)`, so the result does not
-/// depend on the thread count. Random convolution and cutout-color only:
-/// `cfg.paste_prob` is ignored (pasting needs the labels,
+/// depend on the thread count. Colour jitter and grayscale (when on), random
+/// convolution and cutout-color: `cfg.paste_prob` is ignored (pasting needs the labels,
 /// [`augment_batch_labelled`]).
 pub fn augment_batch(
     images: &[f32],
@@ -160,7 +341,10 @@ pub fn augment_batch(
     out.par_chunks_mut(len)
         .take(n)
         .enumerate()
-        .for_each(|(i, img)| convolve_and_cut(img, h, w, cfg, image_rng(seed, i)));
+        .for_each(|(i, img)| {
+            jitter_colours(img, cfg, seed, i);
+            convolve_and_cut(img, h, w, cfg, image_rng(seed, i));
+        });
     out
 }
 
@@ -181,8 +365,8 @@ fn convolve_and_cut(img: &mut [f32], h: usize, w: usize, cfg: &AugmentConfig, mu
 /// detection labels: with probability `cfg.paste_prob` 1 to
 /// `cfg.max_pastes` rectangles of other images of the batch are pasted in
 /// (labels moved, cut or covered as the module docs say), then the view
-/// gets [`augment_batch`]'s random convolution and cutout-color, drawn
-/// exactly as there (the pastes draw from a generator of their own, so
+/// gets [`augment_batch`]'s colour jitter, grayscale, random convolution
+/// and cutout-color, drawn exactly as there (the pastes draw from a generator of their own, so
 /// with `paste_prob = 0` the images equal [`augment_batch`]'s bit for bit
 /// and the labels are `truth`'s). Independent of the thread count.
 ///
@@ -233,6 +417,7 @@ pub fn augment_batch_labelled(
                     }
                 }
             }
+            jitter_colours(img, cfg, seed, i);
             convolve_and_cut(img, h, w, cfg, image_rng(seed, i));
         });
     (out, labels)

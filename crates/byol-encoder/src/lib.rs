@@ -12,7 +12,8 @@ pub mod infer;
 pub mod train;
 
 pub use augment::{
-    AugmentConfig, augment_batch, augment_batch_labelled, cutout_color, random_convolution,
+    AugmentConfig, augment_batch, augment_batch_labelled, color_jitter, cutout_color, grayscale,
+    random_convolution,
 };
 pub use byol::{Mlp, byol_loss, ema_tau, ema_update};
 pub use dataset::{Dataset, DatasetManifest, ShardLabels, ShardWriter};

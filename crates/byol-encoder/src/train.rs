@@ -198,6 +198,7 @@ impl Trainer {
                 reason: format!("must be in [0, 1], got {}", cfg.ema_base),
             });
         }
+        cfg.augment.validate()?;
         let online = Encoder::new(enc_cfg.clone(), seed)?;
         let device = online.device().clone();
         let d = enc_cfg.embedding_dim();

@@ -180,52 +180,64 @@ impl LoadedStudent {
 
     /// What the student saw in training ([`ModelCard::training_exposure`]),
     /// with what its frozen encoder saw beyond the paper's augmentations
-    /// when its card says so (rectangles of other views pasted in,
-    /// `byol_encoder::AugmentConfig::paste_prob`).
+    /// when its card says so ([`encoder_extras`]: rectangles of other views
+    /// pasted in, BYOL's colour jitter, grayscale).
     pub fn exposure(&self) -> String {
         let own = if self.members.is_empty() {
             self.card.training_exposure()
         } else {
             ensemble_exposure(&self.members)
         };
-        let pasted: Vec<String> = self
+        let extras: Vec<String> = self
             .encoder_paths
             .iter()
-            .filter_map(|e| encoder_paste_prob(e).map(|p| (e, p)))
-            .map(|(e, p)| {
+            .filter_map(|e| encoder_extras(e).map(|x| (e, x)))
+            .map(|(e, x)| {
                 if self.encoder_paths.len() == 1 {
-                    format!("p = {p}")
+                    x
                 } else {
-                    format!("{}: p = {p}", e.display())
+                    format!("{}: {x}", e.display())
                 }
             })
             .collect();
-        if pasted.is_empty() {
+        if extras.is_empty() {
             own
         } else if self.encoder_paths.len() == 1 {
-            format!(
-                "{own}; its encoder trained with rectangles of other views pasted in ({})",
-                pasted[0]
-            )
+            format!("{own}; its encoder trained with {}", extras[0])
         } else {
-            format!(
-                "{own}; encoders trained with rectangles of other views pasted in ({})",
-                pasted.join(", ")
-            )
+            format!("{own}; encoders trained with {}", extras.join("; "))
         }
     }
 }
 
-/// The copy-paste probability the encoder at `path` was trained with, if
-/// its card records one above 0.
-fn encoder_paste_prob(path: &Path) -> Option<f32> {
+/// What the encoder at `path` saw in training beyond the paper's
+/// augmentations, as its card records it (`byol_encoder::AugmentConfig`'s
+/// `paste_prob`, `color_jitter_prob`, `grayscale_prob` above 0), e.g.
+/// "rectangles of other views pasted in (p = 0.5)"; `None` when nothing
+/// else or no card.
+pub fn encoder_extras(path: &Path) -> Option<String> {
     let card = ModelCard::read(path).ok()?;
-    match card.details {
-        crate::card::CardDetails::Encoder(d) if d.training.augment.paste_prob > 0.0 => {
-            Some(d.training.augment.paste_prob)
-        }
-        _ => None,
+    let crate::card::CardDetails::Encoder(d) = card.details else {
+        return None;
+    };
+    let a = &d.training.augment;
+    let mut parts = Vec::new();
+    if a.paste_prob > 0.0 {
+        parts.push(format!(
+            "rectangles of other views pasted in (p = {})",
+            a.paste_prob
+        ));
     }
+    if a.color_jitter_prob > 0.0 {
+        parts.push(format!(
+            "colour jitter of the whole image (p = {}; brightness ±{}, contrast ±{}, saturation ±{}, hue ±{} of the wheel)",
+            a.color_jitter_prob, a.jitter_brightness, a.jitter_contrast, a.jitter_saturation, a.jitter_hue
+        ));
+    }
+    if a.grayscale_prob > 0.0 {
+        parts.push(format!("grayscale views (p = {})", a.grayscale_prob));
+    }
+    (!parts.is_empty()).then(|| parts.join(", "))
 }
 
 /// The weights of the shipped student of `track`, if one is registered.
@@ -487,19 +499,35 @@ mod tests {
     }
 
     #[test]
-    fn an_encoder_trained_with_pastes_is_named_by_its_card() {
+    fn what_an_encoder_saw_beyond_the_paper_is_named_by_its_card() {
         let r = Registry::shipped().unwrap();
         let shipped = r.resolve("encoder");
-        assert_eq!(encoder_paste_prob(&shipped), None);
+        assert_eq!(encoder_extras(&shipped), None);
         let mut card = ModelCard::read(&shipped).unwrap();
         let crate::card::CardDetails::Encoder(d) = &mut card.details else {
             panic!("the shipped encoder's card is an encoder's");
         };
         d.training.augment.paste_prob = 0.5;
         let p = with_card("pasted-encoder", &card.to_json());
-        assert_eq!(encoder_paste_prob(&p), Some(0.5));
         assert_eq!(
-            encoder_paste_prob(Path::new("/nonexistent/e.safetensors")),
+            encoder_extras(&p).as_deref(),
+            Some("rectangles of other views pasted in (p = 0.5)")
+        );
+        let crate::card::CardDetails::Encoder(d) = &mut card.details else {
+            unreachable!()
+        };
+        d.training.augment.color_jitter_prob = 0.8;
+        d.training.augment.grayscale_prob = 0.2;
+        let p = with_card("jittered-encoder", &card.to_json());
+        let x = encoder_extras(&p).unwrap();
+        assert!(
+            x.starts_with("rectangles of other views pasted in (p = 0.5), colour jitter")
+                && x.contains("hue ±0.1 of the wheel")
+                && x.ends_with("grayscale views (p = 0.2)"),
+            "{x}"
+        );
+        assert_eq!(
+            encoder_extras(Path::new("/nonexistent/e.safetensors")),
             None
         );
     }

@@ -501,6 +501,10 @@ recipe! {
         center_radius: f32,
         /// Probability that a training view gets rectangles of other views of the batch pasted in, labels moved with them (default: 0, as in the paper; `byol_encoder::AugmentConfig::paste_prob`).
         paste_prob: f32,
+        /// Probability that a training view gets BYOL's colour jitter of the whole image (brightness, contrast 0.4, saturation 0.2, hue ±0.1 of the wheel; default: 0, as in the paper; `byol_encoder::AugmentConfig::color_jitter_prob`).
+        color_jitter_prob: f32,
+        /// Probability that a training view is turned to grayscale (default: 0, as in the paper; BYOL's is 0.2; `byol_encoder::AugmentConfig::grayscale_prob`).
+        grayscale_prob: f32,
         /// Loss of the box regression, `smooth-l1` or `giou` (default: smooth-l1; `byol_encoder::BoxLoss`).
         box_loss: byol_encoder::BoxLoss,
         /// Objectness target of a positive cell: the IoU of its predicted box instead of 1 (default: false; `byol_encoder::DetectionConfig::iou_objectness`).
@@ -536,6 +540,12 @@ impl Recipe for EncoderRecipe {
         }
         if let Some(p) = self.paste_prob {
             probability("paste_prob", p.into())?;
+        }
+        if let Some(p) = self.color_jitter_prob {
+            probability("color_jitter_prob", p.into())?;
+        }
+        if let Some(p) = self.grayscale_prob {
+            probability("grayscale_prob", p.into())?;
         }
         if let Some(s) = self.image_size {
             check(

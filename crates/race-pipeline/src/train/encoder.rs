@@ -39,6 +39,12 @@ pub fn configs(recipe: &EncoderRecipe) -> (TrainConfig, EncoderConfig) {
     if let Some(p) = recipe.paste_prob {
         train.augment.paste_prob = p;
     }
+    if let Some(p) = recipe.color_jitter_prob {
+        train.augment.color_jitter_prob = p;
+    }
+    if let Some(p) = recipe.grayscale_prob {
+        train.augment.grayscale_prob = p;
+    }
     if let Some(b) = recipe.box_loss {
         train.detection.box_loss = b;
     }
