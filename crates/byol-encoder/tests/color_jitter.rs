@@ -69,11 +69,7 @@ fn hue_rotation_is_a_rotation_of_the_wheel() {
     let mut seen_cyanish = false;
     for seed in 0..200 {
         let mut px = vec![1.0f32, 0.0, 0.0];
-        color_jitter(
-            &mut px,
-            &only_hue(0.5),
-            &mut SmallRng::seed_from_u64(seed),
-        );
+        color_jitter(&mut px, &only_hue(0.5), &mut SmallRng::seed_from_u64(seed));
         let max = px.iter().cloned().fold(0.0f32, f32::max);
         let min = px.iter().cloned().fold(1.0f32, f32::min);
         assert!((max - 1.0).abs() < 1e-5 && min.abs() < 1e-5, "{px:?}");
@@ -100,7 +96,11 @@ fn jitter_acts_on_the_whole_image_and_stays_in_range() {
         assert!(img.iter().all(|v| (0.0..=1.0).contains(v)));
         // Every pixel of a half stays equal to the others of that half.
         for (k, p) in img.chunks_exact(3).enumerate() {
-            let first = if k % S < S / 2 { &img[..3] } else { &img[(S / 2) * 3..][..3] };
+            let first = if k % S < S / 2 {
+                &img[..3]
+            } else {
+                &img[(S / 2) * 3..][..3]
+            };
             assert_eq!(p, first, "pixel {k} of seed {seed}");
         }
         changed += usize::from(img != scene());
@@ -179,10 +179,10 @@ fn bad_settings_are_refused_by_name() {
             augment: cfg,
             ..Default::default()
         };
-        let e = Trainer::new(EncoderConfig::default(), train, 10, 0)
-            .err()
-            .expect("refused")
-            .to_string();
+        let Err(e) = Trainer::new(EncoderConfig::default(), train, 10, 0) else {
+            panic!("the trainer took {field} out of range");
+        };
+        let e = e.to_string();
         assert!(e.contains(field), "{e}");
     }
     assert!(AugmentConfig::default().validate().is_ok());
