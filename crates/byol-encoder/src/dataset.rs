@@ -58,6 +58,11 @@ pub struct DatasetManifest {
     /// Most random objects in a distractor scene (each draws 0..=this).
     #[serde(default)]
     pub max_random_objects: usize,
+    /// Fraction of images rendered with the warehouse's surfaces in random
+    /// colours (`gate_render::RoomColors::random`; 0, and absent in
+    /// manifests written before it existed: the warehouse's own colours).
+    #[serde(default)]
+    pub room_color_prob: f32,
 }
 
 /// A dataset in memory.

@@ -17,5 +17,7 @@ pub use error::{RenderError, Result};
 pub use image::ImageBatch;
 #[cfg(feature = "gpu")]
 pub use renderer::Renderer;
-pub use scene::{DistractorConfig, GATE_BLUE, Gate, GateTruth, OrientedBox, Scene, WorldBox};
+pub use scene::{
+    DistractorConfig, GATE_BLUE, Gate, GateTruth, OrientedBox, RoomColors, Scene, WorldBox,
+};
 pub use settings::{BackendPreference, RenderSettings, RendererConfig};

@@ -348,6 +348,55 @@ pub struct Scene {
     pub room: WorldBox,
     /// Distractors, placed by [`Scene::with_distractors`].
     pub distractors: Vec<Distractor>,
+    /// Base colours of the warehouse's surfaces; `None`: the warehouse's
+    /// own ([`RoomColors::WAREHOUSE`]). Set by [`Scene::with_room_colors`].
+    #[serde(default)]
+    pub room_colors: Option<RoomColors>,
+}
+
+/// Base colours (linear RGB in [0, 1]) of the warehouse's surfaces, under
+/// their procedural textures (tiles, panels, beams) and the lighting.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RoomColors {
+    /// The floor.
+    pub floor: [f32; 3],
+    /// The ceiling.
+    pub ceiling: [f32; 3],
+    /// The four walls: at min x, at max x, at min y, at max y.
+    pub walls: [[f32; 3]; 4],
+}
+
+impl RoomColors {
+    /// The warehouse's own colours: greys and beiges.
+    pub const WAREHOUSE: RoomColors = RoomColors {
+        floor: [0.55, 0.53, 0.50],
+        ceiling: [0.70, 0.70, 0.72],
+        walls: [
+            [0.62, 0.58, 0.52],
+            [0.60, 0.60, 0.56],
+            [0.66, 0.60, 0.50],
+            [0.58, 0.60, 0.62],
+        ],
+    };
+
+    /// Every surface a colour drawn uniformly from the RGB cube (seeded):
+    /// domain randomisation of the background (Tobin et al. 2017). The
+    /// gates keep their blue.
+    pub fn random(seed: u64) -> Self {
+        let mut rng = SmallRng::seed_from_u64(seed ^ 0x900d_c010_0125_7a11);
+        let mut c = || -> [f32; 3] { [rng.random(), rng.random(), rng.random()] };
+        RoomColors {
+            floor: c(),
+            ceiling: c(),
+            walls: [c(), c(), c(), c()],
+        }
+    }
+}
+
+impl Default for RoomColors {
+    fn default() -> Self {
+        Self::WAREHOUSE
+    }
 }
 
 /// Material ids understood by the shader.
@@ -480,6 +529,7 @@ impl Scene {
             gates,
             room: WorldBox::default(),
             distractors: Vec::new(),
+            room_colors: None,
         }
     }
 
@@ -498,7 +548,28 @@ impl Scene {
                 ),
             });
         }
+        if let Some(c) = &self.room_colors {
+            let all = [
+                c.floor, c.ceiling, c.walls[0], c.walls[1], c.walls[2], c.walls[3],
+            ];
+            if let Some(bad) = all
+                .iter()
+                .find(|rgb| rgb.iter().any(|v| !(0.0..=1.0).contains(v)))
+            {
+                return Err(RenderError::InvalidConfig {
+                    field: "room_colors",
+                    reason: format!("every channel must be in [0, 1], got {bad:?}"),
+                });
+            }
+        }
         Ok(())
+    }
+
+    /// The same scene with its warehouse's surfaces in colours drawn by
+    /// [`RoomColors::random`]`(seed)`; gates and distractors unchanged.
+    pub fn with_room_colors(mut self, seed: u64) -> Self {
+        self.room_colors = Some(RoomColors::random(seed));
+        self
     }
 
     /// Replaces the distractors by `cfg.blue_boxes` blue boxes and
@@ -599,7 +670,11 @@ impl Scene {
     pub fn mesh(&self) -> Mesh {
         let mut v = Mesh::default();
         let first = v.begin();
-        room_mesh(&self.room, &mut v);
+        room_mesh(
+            &self.room,
+            &self.room_colors.unwrap_or(RoomColors::WAREHOUSE),
+            &mut v,
+        );
         let (lo, hi) = self.room.bounds();
         v.end(first, 0.5 * (lo + hi), f32::INFINITY);
         for g in &self.gates {
@@ -865,7 +940,7 @@ fn sphere_mesh(b: &OrientedBox, color: [f32; 3], rings: usize, segments: usize, 
     }
 }
 
-fn room_mesh(room: &WorldBox, out: &mut Mesh) {
+fn room_mesh(room: &WorldBox, colors: &RoomColors, out: &mut Mesh) {
     let (lo, hi) = room.bounds();
     let c = |x: f32, y: f32, z: f32| Vec3::new(x, y, z);
     // Faces point inward.
@@ -877,7 +952,7 @@ fn room_mesh(room: &WorldBox, out: &mut Mesh) {
             c(hi.x, hi.y, lo.z),
             c(lo.x, hi.y, lo.z),
         ],
-        [0.55, 0.53, 0.50],
+        colors.floor,
         material::FLOOR,
     );
     push_quad(
@@ -888,7 +963,7 @@ fn room_mesh(room: &WorldBox, out: &mut Mesh) {
             c(hi.x, lo.y, hi.z),
             c(lo.x, lo.y, hi.z),
         ],
-        [0.70, 0.70, 0.72],
+        colors.ceiling,
         material::CEILING,
     );
     let walls = [
@@ -899,7 +974,7 @@ fn room_mesh(room: &WorldBox, out: &mut Mesh) {
                 c(lo.x, hi.y, hi.z),
                 c(lo.x, lo.y, hi.z),
             ],
-            [0.62, 0.58, 0.52],
+            colors.walls[0],
         ),
         (
             [
@@ -908,7 +983,7 @@ fn room_mesh(room: &WorldBox, out: &mut Mesh) {
                 c(hi.x, lo.y, hi.z),
                 c(hi.x, hi.y, hi.z),
             ],
-            [0.60, 0.60, 0.56],
+            colors.walls[1],
         ),
         (
             [
@@ -917,7 +992,7 @@ fn room_mesh(room: &WorldBox, out: &mut Mesh) {
                 c(lo.x, lo.y, hi.z),
                 c(hi.x, lo.y, hi.z),
             ],
-            [0.66, 0.60, 0.50],
+            colors.walls[2],
         ),
         (
             [
@@ -926,7 +1001,7 @@ fn room_mesh(room: &WorldBox, out: &mut Mesh) {
                 c(hi.x, hi.y, hi.z),
                 c(lo.x, hi.y, hi.z),
             ],
-            [0.58, 0.60, 0.62],
+            colors.walls[3],
         ),
     ];
     for (q, col) in walls {

@@ -136,3 +136,56 @@ fn distractors_change_the_image_but_never_the_gates() {
         clean
     );
 }
+
+/// Random room colours (domain randomisation of the background) recolour
+/// the warehouse and nothing else: the gates' ground truth is the same,
+/// `Some(RoomColors::WAREHOUSE)` renders the default scene bit for bit,
+/// every seed draws other colours, and a colour out of [0, 1] is refused.
+#[test]
+fn room_colours_recolour_the_warehouse_only() {
+    use gate_render::RoomColors;
+    let mut r = renderer();
+    let (scene, body) = scene_and_pose(&r);
+    r.set_scene(&scene).unwrap();
+    let clean = r.render(&[body], &RenderSettings::default()).unwrap();
+    let same = Scene {
+        room_colors: Some(RoomColors::WAREHOUSE),
+        ..scene.clone()
+    };
+    r.set_scene(&same).unwrap();
+    assert_eq!(
+        r.render(&[body], &RenderSettings::default()).unwrap().data,
+        clean.data
+    );
+    let a = RoomColors::random(1);
+    assert_eq!(a, RoomColors::random(1));
+    assert_ne!(a, RoomColors::random(2));
+    let recoloured = scene.clone().with_room_colors(1);
+    assert_eq!(recoloured.gates, scene.gates);
+    r.set_scene(&recoloured).unwrap();
+    let img = r.render(&[body], &RenderSettings::default()).unwrap();
+    assert_ne!(img.data, clean.data);
+    for (t0, t1) in scene
+        .ground_truth(r.camera(), &body)
+        .iter()
+        .zip(recoloured.ground_truth(r.camera(), &body))
+    {
+        assert_eq!(t0.bbox_px, t1.bbox_px);
+        assert_eq!(t0.visible_fraction, t1.visible_fraction);
+    }
+    // The gates' own pixels keep their colour: the pixel at the centre of
+    // the near gate's left bar is the same blue in both images.
+    let t = &scene.ground_truth(r.camera(), &body)[0];
+    let [x0, y0, _x1, y1] = t.bbox_px;
+    let (px, py) = ((x0 + 1.0) as usize, (0.5 * (y0 + y1)) as usize);
+    let w = r.camera().width as usize;
+    let at = |d: &[u8]| d[(py * w + px) * 3..][..3].to_vec();
+    assert_eq!(at(&img.data), at(&clean.data), "a gate pixel changed");
+    let mut bad = scene.clone();
+    bad.room_colors = Some(RoomColors {
+        floor: [f32::NAN, 0.0, 0.0],
+        ..RoomColors::WAREHOUSE
+    });
+    let e = r.set_scene(&bad).unwrap_err().to_string();
+    assert!(e.contains("room_colors"), "{e}");
+}

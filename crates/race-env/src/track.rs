@@ -316,6 +316,7 @@ impl Track {
             gates: self.gates.clone(),
             room: self.world_box,
             distractors: Vec::new(),
+            room_colors: None,
         }
     }
 

@@ -211,8 +211,9 @@ impl LoadedStudent {
 }
 
 /// What the encoder at `path` saw in training beyond the paper's
-/// augmentations, as its card records it (`byol_encoder::AugmentConfig`'s
-/// `paste_prob`, `color_jitter_prob`, `grayscale_prob` above 0), e.g.
+/// augmentations, as its card records it (its dataset's `room_color_prob`
+/// and `byol_encoder::AugmentConfig`'s `paste_prob`, `color_jitter_prob`,
+/// `grayscale_prob` above 0), e.g.
 /// "rectangles of other views pasted in (p = 0.5)"; `None` when nothing
 /// else or no card.
 pub fn encoder_extras(path: &Path) -> Option<String> {
@@ -222,6 +223,12 @@ pub fn encoder_extras(path: &Path) -> Option<String> {
     };
     let a = &d.training.augment;
     let mut parts = Vec::new();
+    if d.dataset.room_color_prob > 0.0 {
+        parts.push(format!(
+            "the warehouse's surfaces in random colours in a share {} of its dataset",
+            d.dataset.room_color_prob
+        ));
+    }
     if a.paste_prob > 0.0 {
         parts.push(format!(
             "rectangles of other views pasted in (p = {})",

@@ -497,6 +497,8 @@ recipe! {
     optional {
         /// Width multiple of the backbone and neck channels (default: 1, channels 8-16-32-64-64 and neck 32).
         width: f64,
+        /// Share of 64-image groups rendered with the warehouse's floor, ceiling and walls in colours drawn uniformly from the RGB cube, the gates unchanged (default: 0, the warehouse's own colours; domain randomisation of the background, `gate_render::RoomColors::random`).
+        room_color_prob: f32,
         /// Centre-sampling radius of the detection targets in strides (default: 0, the centre cell only; `byol_encoder::DetectionConfig::center_radius`).
         center_radius: f32,
         /// Probability that a training view gets rectangles of other views of the batch pasted in, labels moved with them (default: 0, as in the paper; `byol_encoder::AugmentConfig::paste_prob`).
@@ -540,6 +542,9 @@ impl Recipe for EncoderRecipe {
         }
         if let Some(p) = self.paste_prob {
             probability("paste_prob", p.into())?;
+        }
+        if let Some(p) = self.room_color_prob {
+            probability("room_color_prob", p.into())?;
         }
         if let Some(p) = self.color_jitter_prob {
             probability("color_jitter_prob", p.into())?;

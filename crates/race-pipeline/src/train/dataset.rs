@@ -20,6 +20,14 @@
 //! truth counts gates hidden behind the distractors as occluded. These
 //! draws come from their own seeded stream, so P leaves the viewpoints and
 //! their perturbations unchanged.
+//!
+//! `room_color_prob = Q` (default 0) renders each group, with probability
+//! Q, with the warehouse's floor, ceiling and walls in colours drawn
+//! uniformly from the RGB cube (`gate_render::RoomColors::random`, seeds ≥
+//! 2³³), the gates in their blue: domain randomisation of the background.
+//! Neither the test's hue shift (which turns every colour, the gates'
+//! too) nor any of its distractors; its draws come from a stream of their
+//! own, so Q = 0 writes the dataset it always did.
 
 use std::path::Path;
 
@@ -60,6 +68,8 @@ pub fn generate(
     let max_blue_boxes = recipe.max_blue_boxes;
     let max_random_objects = recipe.max_random_objects;
     let mut scene_rng = SmallRng::seed_from_u64(seed ^ 0xd157_7ac7_0125_0bb5);
+    let room_color_prob = recipe.room_color_prob.unwrap_or(0.0);
+    let mut room_rng = SmallRng::seed_from_u64(seed ^ 0x0c01_0125_0f00_7e55);
     let tracks = ["circle", "figure8", "splits"];
     let mut renderer = Renderer::new(RendererConfig {
         camera: recipe.camera(),
@@ -78,6 +88,7 @@ pub fn generate(
             distractor_prob,
             max_blue_boxes,
             max_random_objects,
+            room_color_prob,
             ..Default::default()
         },
     )?;
@@ -150,6 +161,13 @@ pub fn generate(
                         scene.clone().with_distractors(&cfg)
                     } else {
                         scene.clone()
+                    };
+                    let group_scene = if room_color_prob > 0.0
+                        && room_rng.random::<f32>() < room_color_prob
+                    {
+                        group_scene.with_room_colors(room_rng.random::<u32>() as u64 | (1 << 33))
+                    } else {
+                        group_scene
                     };
                     set_scene_if_changed(&mut renderer, &group_scene)?;
                     let b = renderer.render(group, &RenderSettings::default())?;
@@ -295,5 +313,40 @@ mod tests {
             "{}",
             m.source
         );
+    }
+
+    /// Random room colours change the images but not the viewpoints or
+    /// the gates' ground truth; with the share 0 the dataset is the one
+    /// written without the field.
+    #[test]
+    fn room_colours_change_the_images_but_not_the_viewpoints() {
+        let r = Registry::shipped().unwrap();
+        let entry = r.get("encoder").unwrap();
+        let mut recipe: EncoderRecipe =
+            load(&r.recipe(entry), &EncoderOverrides::default()).unwrap();
+        recipe.images = 6;
+        let base = std::env::temp_dir().join(format!("vr-room-{}", std::process::id()));
+        let read = |q: Option<f32>, name: &str| {
+            let mut rc = recipe.clone();
+            rc.room_color_prob = q;
+            let dir = base.join(name);
+            let m = generate(&rc, &r, &dir, None).unwrap();
+            let (ds, _) = byol_encoder::Dataset::load(&dir).unwrap();
+            (m, ds)
+        };
+        let (m0, plain) = read(None, "none");
+        let (m1, zero) = read(Some(0.0), "zero");
+        let (m2, all) = read(Some(1.0), "all");
+        std::fs::remove_dir_all(&base).ok();
+        assert_eq!((m0.room_color_prob, m2.room_color_prob), (0.0, 1.0));
+        assert_eq!(m1.room_color_prob, 0.0);
+        assert_eq!(zero.images, plain.images);
+        assert_ne!(all.images, plain.images);
+        assert_eq!(all.labels.poses, plain.labels.poses);
+        for (a, b) in all.labels.truth.iter().zip(&plain.labels.truth) {
+            for (ga, gb) in a.iter().zip(b) {
+                assert_eq!(ga.bbox_px, gb.bbox_px);
+            }
+        }
     }
 }
