@@ -180,8 +180,9 @@ impl LoadedStudent {
 
     /// What the student saw in training ([`ModelCard::training_exposure`]),
     /// with what its frozen encoder saw beyond the paper's augmentations
-    /// when its card says so ([`encoder_extras`]: rectangles of other views
-    /// pasted in, BYOL's colour jitter, grayscale).
+    /// when its card says so ([`encoder_extras`]: random warehouse colours
+    /// in its dataset, rectangles of other views pasted in, BYOL's colour
+    /// jitter, grayscale).
     pub fn exposure(&self) -> String {
         let own = if self.members.is_empty() {
             self.card.training_exposure()
@@ -531,6 +532,16 @@ mod tests {
             x.starts_with("rectangles of other views pasted in (p = 0.5), colour jitter")
                 && x.contains("hue ±0.1 of the wheel")
                 && x.ends_with("grayscale views (p = 0.2)"),
+            "{x}"
+        );
+        let crate::card::CardDetails::Encoder(d) = &mut card.details else {
+            unreachable!()
+        };
+        d.dataset.room_color_prob = 0.5;
+        let p = with_card("room-encoder", &card.to_json());
+        let x = encoder_extras(&p).unwrap();
+        assert!(
+            x.starts_with("the warehouse's surfaces in random colours in a share 0.5 of its dataset, rectangles"),
             "{x}"
         );
         assert_eq!(
