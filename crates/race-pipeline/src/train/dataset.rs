@@ -287,15 +287,21 @@ mod tests {
     use super::*;
     use crate::recipe::{EncoderOverrides, load};
 
-    /// The manifest names each track's flight teacher as the recipe does
-    /// (a registered name), never the path it resolved to on this machine.
-    #[test]
-    fn the_manifest_records_the_flight_teachers_as_the_recipe_names_them() {
+    /// The registry and the shipped `encoder` recipe, cut to `images` images.
+    fn shipped_recipe(images: usize) -> (Registry, EncoderRecipe) {
         let r = Registry::shipped().unwrap();
         let entry = r.get("encoder").unwrap();
         let mut recipe: EncoderRecipe =
             load(&r.recipe(entry), &EncoderOverrides::default()).unwrap();
-        recipe.images = 12;
+        recipe.images = images;
+        (r, recipe)
+    }
+
+    /// The manifest names each track's flight teacher as the recipe does
+    /// (a registered name), never the path it resolved to on this machine.
+    #[test]
+    fn the_manifest_records_the_flight_teachers_as_the_recipe_names_them() {
+        let (r, recipe) = shipped_recipe(12);
         let dir = std::env::temp_dir().join(format!("vr-dataset-{}", std::process::id()));
         let m = generate(&recipe, &r, &dir, None).unwrap();
         std::fs::remove_dir_all(&dir).ok();
@@ -320,11 +326,7 @@ mod tests {
     /// written without the field.
     #[test]
     fn room_colours_change_the_images_but_not_the_viewpoints() {
-        let r = Registry::shipped().unwrap();
-        let entry = r.get("encoder").unwrap();
-        let mut recipe: EncoderRecipe =
-            load(&r.recipe(entry), &EncoderOverrides::default()).unwrap();
-        recipe.images = 6;
+        let (r, recipe) = shipped_recipe(6);
         let base = std::env::temp_dir().join(format!("vr-room-{}", std::process::id()));
         let read = |q: Option<f32>, name: &str| {
             let mut rc = recipe.clone();
