@@ -348,10 +348,11 @@ pub struct Scene {
     pub room: WorldBox,
     /// Distractors, placed by [`Scene::with_distractors`].
     pub distractors: Vec<Distractor>,
-    /// Base colours of the warehouse's surfaces; `None`: the warehouse's
-    /// own ([`RoomColors::WAREHOUSE`]). Set by [`Scene::with_room_colors`].
+    /// Base colours of the warehouse's surfaces (default, and in scenes
+    /// serialised before the field existed: [`RoomColors::WAREHOUSE`]).
+    /// Drawn at random by [`Scene::with_room_colors`].
     #[serde(default)]
-    pub room_colors: Option<RoomColors>,
+    pub room_colors: RoomColors,
 }
 
 /// Base colours (linear RGB in [0, 1]) of the warehouse's surfaces, under
@@ -529,7 +530,7 @@ impl Scene {
             gates,
             room: WorldBox::default(),
             distractors: Vec::new(),
-            room_colors: None,
+            room_colors: RoomColors::WAREHOUSE,
         }
     }
 
@@ -548,19 +549,18 @@ impl Scene {
                 ),
             });
         }
-        if let Some(c) = &self.room_colors {
-            let all = [
-                c.floor, c.ceiling, c.walls[0], c.walls[1], c.walls[2], c.walls[3],
-            ];
-            if let Some(bad) = all
-                .iter()
-                .find(|rgb| rgb.iter().any(|v| !(0.0..=1.0).contains(v)))
-            {
-                return Err(RenderError::InvalidConfig {
-                    field: "room_colors",
-                    reason: format!("every channel must be in [0, 1], got {bad:?}"),
-                });
-            }
+        let c = &self.room_colors;
+        let all = [
+            c.floor, c.ceiling, c.walls[0], c.walls[1], c.walls[2], c.walls[3],
+        ];
+        if let Some(bad) = all
+            .iter()
+            .find(|rgb| rgb.iter().any(|v| !(0.0..=1.0).contains(v)))
+        {
+            return Err(RenderError::InvalidConfig {
+                field: "room_colors",
+                reason: format!("every channel must be in [0, 1], got {bad:?}"),
+            });
         }
         Ok(())
     }
@@ -568,7 +568,7 @@ impl Scene {
     /// The same scene with its warehouse's surfaces in colours drawn by
     /// [`RoomColors::random`]`(seed)`; gates and distractors unchanged.
     pub fn with_room_colors(mut self, seed: u64) -> Self {
-        self.room_colors = Some(RoomColors::random(seed));
+        self.room_colors = RoomColors::random(seed);
         self
     }
 
@@ -670,11 +670,7 @@ impl Scene {
     pub fn mesh(&self) -> Mesh {
         let mut v = Mesh::default();
         let first = v.begin();
-        room_mesh(
-            &self.room,
-            &self.room_colors.unwrap_or(RoomColors::WAREHOUSE),
-            &mut v,
-        );
+        room_mesh(&self.room, &self.room_colors, &mut v);
         let (lo, hi) = self.room.bounds();
         v.end(first, 0.5 * (lo + hi), f32::INFINITY);
         for g in &self.gates {

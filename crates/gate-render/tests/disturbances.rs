@@ -139,7 +139,7 @@ fn distractors_change_the_image_but_never_the_gates() {
 
 /// Random room colours (domain randomisation of the background) recolour
 /// the warehouse and nothing else: the gates' ground truth is the same,
-/// `Some(RoomColors::WAREHOUSE)` renders the default scene bit for bit,
+/// `RoomColors::WAREHOUSE` set explicitly renders the default scene bit for bit,
 /// every seed draws other colours, and a colour out of [0, 1] is refused.
 #[test]
 fn room_colours_recolour_the_warehouse_only() {
@@ -149,7 +149,7 @@ fn room_colours_recolour_the_warehouse_only() {
     r.set_scene(&scene).unwrap();
     let clean = r.render(&[body], &RenderSettings::default()).unwrap();
     let same = Scene {
-        room_colors: Some(RoomColors::WAREHOUSE),
+        room_colors: RoomColors::WAREHOUSE,
         ..scene.clone()
     };
     r.set_scene(&same).unwrap();
@@ -182,10 +182,10 @@ fn room_colours_recolour_the_warehouse_only() {
     let at = |d: &[u8]| d[(py * w + px) * 3..][..3].to_vec();
     assert_eq!(at(&img.data), at(&clean.data), "a gate pixel changed");
     let mut bad = scene.clone();
-    bad.room_colors = Some(RoomColors {
+    bad.room_colors = RoomColors {
         floor: [f32::NAN, 0.0, 0.0],
         ..RoomColors::WAREHOUSE
-    });
+    };
     let e = r.set_scene(&bad).unwrap_err().to_string();
     assert!(e.contains("room_colors"), "{e}");
 }

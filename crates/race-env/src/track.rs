@@ -316,7 +316,7 @@ impl Track {
             gates: self.gates.clone(),
             room: self.world_box,
             distractors: Vec::new(),
-            room_colors: None,
+            room_colors: gate_render::RoomColors::WAREHOUSE,
         }
     }
 
