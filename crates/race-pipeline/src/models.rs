@@ -214,7 +214,8 @@ impl LoadedStudent {
 /// What the encoder at `path` saw in training beyond the paper's
 /// augmentations, as its card records it (its dataset's `room_color_prob`
 /// and `byol_encoder::AugmentConfig`'s `paste_prob`, `color_jitter_prob`,
-/// `grayscale_prob` above 0), e.g.
+/// `grayscale_prob` above 0, and cutout-color settings other than the
+/// default), e.g.
 /// "rectangles of other views pasted in (p = 0.5)"; `None` when nothing
 /// else or no card.
 pub fn encoder_extras(path: &Path) -> Option<String> {
@@ -234,6 +235,27 @@ pub fn encoder_extras(path: &Path) -> Option<String> {
         parts.push(format!(
             "rectangles of other views pasted in (p = {})",
             a.paste_prob
+        ));
+    }
+    let paper = byol_encoder::AugmentConfig::default();
+    if (a.cutout_prob, a.max_cutouts, a.min_cutout_px, a.max_cutout_px)
+        != (
+            paper.cutout_prob,
+            paper.max_cutouts,
+            paper.min_cutout_px,
+            paper.max_cutout_px,
+        )
+    {
+        parts.push(format!(
+            "cutout-color at p = {}, up to {} rectangles of {}–{} px (default: p = {}, up to {} of {}–{} px)",
+            a.cutout_prob,
+            a.max_cutouts,
+            a.min_cutout_px,
+            a.max_cutout_px,
+            paper.cutout_prob,
+            paper.max_cutouts,
+            paper.min_cutout_px,
+            paper.max_cutout_px
         ));
     }
     if a.color_jitter_prob > 0.0 {

@@ -503,6 +503,14 @@ recipe! {
         center_radius: f32,
         /// Probability that a training view gets rectangles of other views of the batch pasted in, labels moved with them (default: 0, as in the paper; `byol_encoder::AugmentConfig::paste_prob`).
         paste_prob: f32,
+        /// Probability that a training view gets cutout-color rectangles (default: 0.5, `byol_encoder::AugmentConfig::cutout_prob`).
+        cutout_prob: f32,
+        /// Most cutout-color rectangles per view (default: 3).
+        max_cutouts: usize,
+        /// Smallest cutout side in px (default: 4).
+        min_cutout_px: usize,
+        /// Largest cutout side in px (default: 20).
+        max_cutout_px: usize,
         /// Probability that a training view gets BYOL's colour jitter of the whole image (brightness, contrast 0.4, saturation 0.2, hue ±0.1 of the wheel; default: 0, as in the paper; `byol_encoder::AugmentConfig::color_jitter_prob`).
         color_jitter_prob: f32,
         /// Probability that a training view is turned to grayscale (default: 0, as in the paper; BYOL's is 0.2; `byol_encoder::AugmentConfig::grayscale_prob`).
@@ -546,6 +554,21 @@ impl Recipe for EncoderRecipe {
         if let Some(p) = self.room_color_prob {
             probability("room_color_prob", p.into())?;
         }
+        if let Some(p) = self.cutout_prob {
+            probability("cutout_prob", p.into())?;
+        }
+        if let Some(n) = self.max_cutouts {
+            check(n >= 1, "max_cutouts", || format!("must be at least 1, got {n}"))?;
+        }
+        let default_aug = byol_encoder::AugmentConfig::default();
+        let (lo, hi) = (
+            self.min_cutout_px.unwrap_or(default_aug.min_cutout_px),
+            self.max_cutout_px.unwrap_or(default_aug.max_cutout_px),
+        );
+        check(lo >= 1, "min_cutout_px", || format!("must be at least 1, got {lo}"))?;
+        check(hi >= lo, "max_cutout_px", || {
+            format!("must be at least min_cutout_px ({lo}), got {hi}")
+        })?;
         if let Some(p) = self.color_jitter_prob {
             probability("color_jitter_prob", p.into())?;
         }

@@ -39,6 +39,18 @@ pub fn configs(recipe: &EncoderRecipe) -> (TrainConfig, EncoderConfig) {
     if let Some(p) = recipe.paste_prob {
         train.augment.paste_prob = p;
     }
+    if let Some(p) = recipe.cutout_prob {
+        train.augment.cutout_prob = p;
+    }
+    if let Some(n) = recipe.max_cutouts {
+        train.augment.max_cutouts = n;
+    }
+    if let Some(px) = recipe.min_cutout_px {
+        train.augment.min_cutout_px = px;
+    }
+    if let Some(px) = recipe.max_cutout_px {
+        train.augment.max_cutout_px = px;
+    }
     if let Some(p) = recipe.color_jitter_prob {
         train.augment.color_jitter_prob = p;
     }
