@@ -238,14 +238,17 @@ pub fn encoder_extras(path: &Path) -> Option<String> {
         ));
     }
     let paper = byol_encoder::AugmentConfig::default();
-    if (a.cutout_prob, a.max_cutouts, a.min_cutout_px, a.max_cutout_px)
-        != (
-            paper.cutout_prob,
-            paper.max_cutouts,
-            paper.min_cutout_px,
-            paper.max_cutout_px,
-        )
-    {
+    if (
+        a.cutout_prob,
+        a.max_cutouts,
+        a.min_cutout_px,
+        a.max_cutout_px,
+    ) != (
+        paper.cutout_prob,
+        paper.max_cutouts,
+        paper.min_cutout_px,
+        paper.max_cutout_px,
+    ) {
         parts.push(format!(
             "cutout-color at p = {}, up to {} rectangles of {}–{} px (default: p = {}, up to {} of {}–{} px)",
             a.cutout_prob,
@@ -554,6 +557,17 @@ mod tests {
             x.starts_with("rectangles of other views pasted in (p = 0.5), colour jitter")
                 && x.contains("hue ±0.1 of the wheel")
                 && x.ends_with("grayscale views (p = 0.2)"),
+            "{x}"
+        );
+        let crate::card::CardDetails::Encoder(d) = &mut card.details else {
+            unreachable!()
+        };
+        d.training.augment.cutout_prob = 0.8;
+        d.training.augment.max_cutouts = 8;
+        let p = with_card("cutout-encoder", &card.to_json());
+        let x = encoder_extras(&p).unwrap();
+        assert!(
+            x.contains("(p = 0.5), cutout-color at p = 0.8, up to 8 rectangles of 4–20 px (default: p = 0.5, up to 3 of 4–20 px), colour jitter"),
             "{x}"
         );
         let crate::card::CardDetails::Encoder(d) = &mut card.details else {

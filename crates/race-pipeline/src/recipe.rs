@@ -558,14 +558,18 @@ impl Recipe for EncoderRecipe {
             probability("cutout_prob", p.into())?;
         }
         if let Some(n) = self.max_cutouts {
-            check(n >= 1, "max_cutouts", || format!("must be at least 1, got {n}"))?;
+            check(n >= 1, "max_cutouts", || {
+                format!("must be at least 1, got {n}")
+            })?;
         }
         let default_aug = byol_encoder::AugmentConfig::default();
         let (lo, hi) = (
             self.min_cutout_px.unwrap_or(default_aug.min_cutout_px),
             self.max_cutout_px.unwrap_or(default_aug.max_cutout_px),
         );
-        check(lo >= 1, "min_cutout_px", || format!("must be at least 1, got {lo}"))?;
+        check(lo >= 1, "min_cutout_px", || {
+            format!("must be at least 1, got {lo}")
+        })?;
         check(hi >= lo, "max_cutout_px", || {
             format!("must be at least min_cutout_px ({lo}), got {hi}")
         })?;
@@ -960,6 +964,39 @@ mod tests {
                     );
                 }
                 (ok, r) => panic!("grad_shards = {k}: expected ok = {ok}, got {r:?}"),
+            }
+        }
+        // An encoder's cutouts: the sizes in order, at least one rectangle,
+        // and the fields reach the training settings.
+        for (extra, needle) in [
+            ("max_cutout_px = 3\n", Some("`max_cutout_px`")),
+            ("min_cutout_px = 0\n", Some("`min_cutout_px`")),
+            ("max_cutouts = 0\n", Some("`max_cutouts`")),
+            ("cutout_prob = 1.5\n", Some("`cutout_prob`")),
+            (
+                "cutout_prob = 0.8\nmax_cutouts = 8\nmin_cutout_px = 2\nmax_cutout_px = 16\n",
+                None,
+            ),
+        ] {
+            let r = from_str::<EncoderRecipe, _>(
+                &format!("{enc}{extra}"),
+                &EncoderOverrides::default(),
+            );
+            match (needle, r) {
+                (None, Ok(r)) => {
+                    let a = crate::train::encoder::configs(&r).0.augment;
+                    assert_eq!(
+                        (
+                            a.cutout_prob,
+                            a.max_cutouts,
+                            a.min_cutout_px,
+                            a.max_cutout_px
+                        ),
+                        (0.8, 8, 2, 16)
+                    );
+                }
+                (Some(n), Err(e)) => assert!(e.to_string().contains(n), "{n}: {e}"),
+                (n, r) => panic!("{extra}: expected an error naming {n:?}, got {r:?}"),
             }
         }
         let e =
