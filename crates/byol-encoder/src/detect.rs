@@ -612,6 +612,8 @@ pub struct MetricsAccumulator {
     det: DetectionConfig,
     /// Sizes scored (px, [`gate_size_px`]): `[min, max)`; `None`: all.
     sizes: Option<(f32, f32)>,
+    /// Least `visible_fraction` of a scored gate; `None`: any positive.
+    min_visible: Option<f32>,
     /// (score, true positive) of every detection that is not ignored.
     scored: Vec<(f32, bool)>,
     gates: usize,
@@ -641,6 +643,17 @@ impl MetricsAccumulator {
         }
     }
 
+    /// Scores only the positive gates with at least `fraction` of their
+    /// frame in the image and unobstructed (`GateTruth::visible_fraction`;
+    /// 1: wholly in view, nothing in front): the other positives count as
+    /// ignored, so a detection of one is neither right nor wrong. Beside
+    /// the plain AP it separates missing a gate that something partly
+    /// hides from missing one in plain view.
+    pub fn with_min_visible(mut self, fraction: f32) -> Self {
+        self.min_visible = Some(fraction);
+        self
+    }
+
     fn in_range(&self, size_px: f32) -> bool {
         self.sizes
             .is_none_or(|(lo, hi)| size_px >= lo && size_px < hi)
@@ -653,7 +666,12 @@ impl MetricsAccumulator {
         let roles: Vec<GateRole> = truth
             .iter()
             .map(|t| match self.det.role(t) {
-                GateRole::Positive if !self.in_range(gate_size_px(t)) => GateRole::Ignored,
+                GateRole::Positive
+                    if !self.in_range(gate_size_px(t))
+                        || self.min_visible.is_some_and(|v| t.visible_fraction < v) =>
+                {
+                    GateRole::Ignored
+                }
                 r => r,
             })
             .collect();

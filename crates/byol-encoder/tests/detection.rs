@@ -12,6 +12,7 @@ use byol_encoder::{
 };
 use candle_core::{Device, Tensor};
 use common::gate;
+use gate_render::GateTruth;
 
 /// Head outputs whose every cell says "nothing" except where the targets
 /// put a gate: there, a confident logit and the exact regression targets.
@@ -176,6 +177,50 @@ fn size_ranges_score_only_gates_of_that_size() {
     assert_eq!(m.gates, 1);
     assert_eq!(m.ap50, 0.0);
     assert!((m.precision - 0.0).abs() < 1e-9, "{m:?}");
+}
+
+/// A visibility floor scores only the gates in plain view: a partly hidden
+/// positive is ignored, missed or found, and the rest is scored as before.
+#[test]
+fn a_visibility_floor_ignores_partly_hidden_gates() {
+    let det = DetectionConfig::default();
+    let plain = gate(0.0, 0.0, 20.0, 20.0);
+    let hidden = GateTruth {
+        visible_fraction: 0.6,
+        ..gate(30.0, 30.0, 50.0, 50.0)
+    };
+    let on = |g: &GateTruth, score: f32| byol_encoder::Detection {
+        score,
+        bbox_px: g.bbox_px,
+        corners_px: [[0.0; 2]; 4],
+    };
+    let fp = byol_encoder::Detection {
+        score: 0.7,
+        bbox_px: [0.0, 40.0, 12.0, 60.0],
+        corners_px: [[0.0; 2]; 4],
+    };
+    // The hidden gate missed: a miss without the floor, nothing with it.
+    let dets = [on(&plain, 0.9), fp];
+    let truth = [plain, hidden];
+    let mut all = MetricsAccumulator::new(det);
+    all.add(&dets, &truth);
+    let m = all.finish();
+    assert_eq!(m.gates, 2);
+    assert!((m.recall - 0.5).abs() < 1e-9, "{m:?}");
+    let mut visible = MetricsAccumulator::new(det).with_min_visible(1.0);
+    visible.add(&dets, &truth);
+    let m = visible.finish();
+    assert_eq!(m.gates, 1);
+    assert!((m.recall - 1.0).abs() < 1e-9, "{m:?}");
+    assert!((m.ap50 - 1.0).abs() < 1e-9, "{m:?}");
+    // Found, the hidden gate is no false positive under the floor either;
+    // the unmatched detection still is.
+    let dets = [on(&hidden, 0.95), on(&plain, 0.9), fp];
+    let mut visible = MetricsAccumulator::new(det).with_min_visible(1.0);
+    visible.add(&dets, &truth);
+    let m = visible.finish();
+    assert!((m.precision - 0.5).abs() < 1e-9, "{m:?}");
+    assert!((m.ap50 - 1.0).abs() < 1e-9, "{m:?}");
 }
 
 /// Centre sampling: with `center_radius` 1 a gate owns the cells whose

@@ -17,6 +17,9 @@
 //!   so the many tiny far gates do not hide how the near ones are detected,
 //!   and beside it the gates of 8 px and more matched at IoU 0.3
 //!   ([`LOOSE_IOU`]): a gate found but its box misplaced counts there;
+//!   and the gates of 8 px and more scored only where wholly visible
+//!   ([`VISIBLE_BAND`]), which separates the gates a distractor partly
+//!   hides from those it only stands beside;
 //! - embedding alignment along the lap: mean cosine similarity between the
 //!   clean frame's embedding and the disturbed one's, per disturbance;
 //!   beside it the similarity between embeddings of *different* poses
@@ -80,9 +83,21 @@ pub const LOOSE_IOU: f32 = 0.3;
 /// Name of the band of gates ≥ 8 px matched at [`LOOSE_IOU`].
 pub const LOOSE_BAND: &str = "≥ 8 px, IoU 0.3";
 
-/// The bands of the AP by size: [`SIZE_BANDS`], then [`LOOSE_BAND`].
+/// Name of the band of gates ≥ 8 px scored only where wholly visible: the
+/// whole frame in the image and nothing in front of it
+/// (`byol_encoder::MetricsAccumulator::with_min_visible(1.0)`; a partly
+/// hidden or cut-off gate is ignored there). Under the distractors it
+/// separates missing the gates they partly hide from missing those in
+/// plain view.
+pub const VISIBLE_BAND: &str = "≥ 8 px, wholly visible";
+
+/// The bands of the AP by size: [`SIZE_BANDS`], then [`LOOSE_BAND`] and
+/// [`VISIBLE_BAND`].
 fn band_names() -> impl Iterator<Item = &'static str> {
-    SIZE_BANDS.iter().map(|b| b.0).chain([LOOSE_BAND])
+    SIZE_BANDS
+        .iter()
+        .map(|b| b.0)
+        .chain([LOOSE_BAND, VISIBLE_BAND])
 }
 
 const CONDITIONS: [Condition; 9] = [
@@ -168,7 +183,8 @@ struct EncoderResult {
     detection_per_track: BTreeMap<String, BTreeMap<String, DetectionMetrics>>,
     /// Detection metrics per condition and gate size ([`SIZE_BANDS`], all
     /// tracks together), as COCO's AP by object size, and the gates of
-    /// 8 px and more matched at [`LOOSE_IOU`] ([`LOOSE_BAND`]).
+    /// 8 px and more matched at [`LOOSE_IOU`] ([`LOOSE_BAND`]) and scored
+    /// where wholly visible ([`VISIBLE_BAND`]).
     detection_by_size: BTreeMap<String, BTreeMap<String, DetectionMetrics>>,
     /// Mean cos(clean, disturbed) along the lap, per disturbance (mean over tracks).
     alignment: BTreeMap<String, f64>,
@@ -458,11 +474,11 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                     SIZE_BANDS
                         .iter()
                         .map(|&(_, lo, hi)| MetricsAccumulator::for_sizes(det, lo * px, hi * px))
-                        .chain([MetricsAccumulator::for_sizes(
-                            loose,
-                            8.0 * px,
-                            f32::INFINITY,
-                        )])
+                        .chain([
+                            MetricsAccumulator::for_sizes(loose, 8.0 * px, f32::INFINITY),
+                            MetricsAccumulator::for_sizes(det, 8.0 * px, f32::INFINITY)
+                                .with_min_visible(1.0),
+                        ])
                         .collect()
                 })
                 .collect()
