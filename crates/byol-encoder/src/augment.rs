@@ -7,7 +7,9 @@
 //!   colours, contrast and edges change, geometry does not.
 //! - **Random cutout-color**: 1 to `max_cutouts` axis-aligned rectangles
 //!   (sides between `min_cutout_px` and `max_cutout_px`) filled with a
-//!   random colour each.
+//!   random colour each (or, for a share `cutout_pixel_color_prob` of
+//!   them, off by default, the colour of a random pixel of the view: one
+//!   of the scene's own colours).
 //!
 //! Neither is one of the test-time disturbances (hue shift, brightness,
 //! blue boxes, random objects); those are never used for training.
@@ -59,6 +61,13 @@ pub struct AugmentConfig {
     pub min_cutout_px: usize,
     /// Largest rectangle side in pixels (default: 20).
     pub max_cutout_px: usize,
+    /// Share of cutout rectangles filled with the colour of a random pixel
+    /// of the view (as it is then, after the random convolution) instead
+    /// of a uniformly random colour (default: 0, the paper's uniform
+    /// colours). A rectangle then wears one of the scene's own colours —
+    /// the floor's, a wall's, a gate's — so that a blob of a colour the
+    /// gates wear is not always a gate.
+    pub cutout_pixel_color_prob: f32,
     /// Probability that a view gets rectangles of other views of the batch
     /// pasted in ([`augment_batch_labelled`]; default: 0, off as in the
     /// paper; [`augment_batch`] never pastes).
@@ -97,6 +106,7 @@ impl Default for AugmentConfig {
             max_cutouts: 3,
             min_cutout_px: 4,
             max_cutout_px: 20,
+            cutout_pixel_color_prob: 0.0,
             paste_prob: 0.0,
             max_pastes: 3,
             min_paste_px: 8,
@@ -119,6 +129,7 @@ impl AugmentConfig {
         let fields = [
             ("random_conv_prob", self.random_conv_prob, 1.0),
             ("cutout_prob", self.cutout_prob, 1.0),
+            ("cutout_pixel_color_prob", self.cutout_pixel_color_prob, 1.0),
             ("paste_prob", self.paste_prob, 1.0),
             ("color_jitter_prob", self.color_jitter_prob, 1.0),
             ("grayscale_prob", self.grayscale_prob, 1.0),
@@ -304,7 +315,10 @@ pub fn random_convolution(img: &mut [f32], h: usize, w: usize, rng: &mut SmallRn
 }
 
 /// Fills 1 to `cfg.max_cutouts` random rectangles of one `h×w×3` image
-/// with random colours, in place.
+/// with random colours, in place: uniformly random, or, for a share
+/// `cfg.cutout_pixel_color_prob` of the rectangles, the colour of a random
+/// pixel of the image (with that share 0 no draw is added, so the
+/// rectangles are bit for bit those of the paper's cutout-color).
 pub fn cutout_color(img: &mut [f32], h: usize, w: usize, cfg: &AugmentConfig, rng: &mut SmallRng) {
     let n = rng.random_range(1..=cfg.max_cutouts.max(1));
     let lo = cfg.min_cutout_px.max(1);
@@ -314,7 +328,13 @@ pub fn cutout_color(img: &mut [f32], h: usize, w: usize, cfg: &AugmentConfig, rn
         let rh = rng.random_range(lo..=hi).min(h);
         let x0 = rng.random_range(0..=w - rw);
         let y0 = rng.random_range(0..=h - rh);
-        let color: [f32; 3] = [rng.random(), rng.random(), rng.random()];
+        let p = cfg.cutout_pixel_color_prob;
+        let color: [f32; 3] = if p > 0.0 && rng.random::<f32>() < p {
+            let k = (rng.random_range(0..h) * w + rng.random_range(0..w)) * 3;
+            [img[k], img[k + 1], img[k + 2]]
+        } else {
+            [rng.random(), rng.random(), rng.random()]
+        };
         for y in y0..y0 + rh {
             for x in x0..x0 + rw {
                 img[(y * w + x) * 3..][..3].copy_from_slice(&color);

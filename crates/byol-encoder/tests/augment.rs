@@ -67,6 +67,49 @@ fn cutout_fills_rectangles_and_nothing_else() {
     }
 }
 
+/// Cutouts in the view's own colours: every rectangle wears a colour the
+/// image already had (here one of its two tones, so a rectangle on the
+/// other half shows), where the paper's uniform colours bring new ones.
+#[test]
+fn pixel_coloured_cutouts_wear_the_images_own_colours() {
+    let tones = [[0.6f32, 0.1, 0.1], [0.3, 0.5, 0.9]];
+    let cfg = AugmentConfig {
+        max_cutouts: 4,
+        cutout_pixel_color_prob: 1.0,
+        ..Default::default()
+    };
+    let mut changed_any = 0;
+    for seed in 0..20 {
+        let orig = two_tone();
+        let mut img = orig.clone();
+        cutout_color(&mut img, S, S, &cfg, &mut SmallRng::seed_from_u64(seed));
+        for px in img.chunks(3) {
+            assert!(
+                tones.iter().any(|t| px == t),
+                "seed {seed}: new colour {px:?}"
+            );
+        }
+        changed_any += usize::from(img != orig);
+    }
+    assert!(changed_any >= 10, "only {changed_any} of 20 views changed");
+    let uniform = AugmentConfig {
+        max_cutouts: 4,
+        ..Default::default()
+    };
+    let mut a = two_tone();
+    cutout_color(&mut a, S, S, &uniform, &mut SmallRng::seed_from_u64(3));
+    assert!(
+        a.chunks(3).any(|px| !tones.iter().any(|t| px == t)),
+        "uniform cutouts bring new colours"
+    );
+    let bad = AugmentConfig {
+        cutout_pixel_color_prob: 1.5,
+        ..Default::default()
+    };
+    let e = bad.validate().unwrap_err().to_string();
+    assert!(e.contains("cutout_pixel_color_prob"), "{e}");
+}
+
 #[test]
 fn random_convolution_changes_colours_not_geometry() {
     let mut changed_any = 0;

@@ -214,8 +214,8 @@ impl LoadedStudent {
 /// What the encoder at `path` saw in training beyond the paper's
 /// augmentations, as its card records it (its dataset's `room_color_prob`
 /// and `byol_encoder::AugmentConfig`'s `paste_prob`, `color_jitter_prob`,
-/// `grayscale_prob` above 0, and cutout-color settings other than the
-/// default), e.g.
+/// `grayscale_prob`, `cutout_pixel_color_prob` above 0, and cutout-color
+/// settings other than the default), e.g.
 /// "rectangles of other views pasted in (p = 0.5)"; `None` when nothing
 /// else or no card.
 pub fn encoder_extras(path: &Path) -> Option<String> {
@@ -259,6 +259,12 @@ pub fn encoder_extras(path: &Path) -> Option<String> {
             paper.max_cutouts,
             paper.min_cutout_px,
             paper.max_cutout_px
+        ));
+    }
+    if a.cutout_pixel_color_prob > 0.0 {
+        parts.push(format!(
+            "a share {} of the cutouts in the colour of a random pixel of the view",
+            a.cutout_pixel_color_prob
         ));
     }
     if a.color_jitter_prob > 0.0 {
@@ -564,10 +570,11 @@ mod tests {
         };
         d.training.augment.cutout_prob = 0.8;
         d.training.augment.max_cutouts = 8;
+        d.training.augment.cutout_pixel_color_prob = 1.0;
         let p = with_card("cutout-encoder", &card.to_json());
         let x = encoder_extras(&p).unwrap();
         assert!(
-            x.contains("(p = 0.5), cutout-color at p = 0.8, up to 8 rectangles of 4–20 px (default: p = 0.5, up to 3 of 4–20 px), colour jitter"),
+            x.contains("(p = 0.5), cutout-color at p = 0.8, up to 8 rectangles of 4–20 px (default: p = 0.5, up to 3 of 4–20 px), a share 1 of the cutouts in the colour of a random pixel of the view, colour jitter"),
             "{x}"
         );
         let crate::card::CardDetails::Encoder(d) = &mut card.details else {

@@ -511,6 +511,8 @@ recipe! {
         min_cutout_px: usize,
         /// Largest cutout side in px (default: 20).
         max_cutout_px: usize,
+        /// Share of cutout rectangles in the colour of a random pixel of the view instead of a uniformly random one (default: 0, the paper's; `byol_encoder::AugmentConfig::cutout_pixel_color_prob`).
+        cutout_pixel_color_prob: f32,
         /// Probability that a training view gets BYOL's colour jitter of the whole image (brightness, contrast 0.4, saturation 0.2, hue ±0.1 of the wheel; default: 0, as in the paper; `byol_encoder::AugmentConfig::color_jitter_prob`).
         color_jitter_prob: f32,
         /// Probability that a training view is turned to grayscale (default: 0, as in the paper; BYOL's is 0.2; `byol_encoder::AugmentConfig::grayscale_prob`).
@@ -556,6 +558,9 @@ impl Recipe for EncoderRecipe {
         }
         if let Some(p) = self.cutout_prob {
             probability("cutout_prob", p.into())?;
+        }
+        if let Some(p) = self.cutout_pixel_color_prob {
+            probability("cutout_pixel_color_prob", p.into())?;
         }
         if let Some(n) = self.max_cutouts {
             check(n >= 1, "max_cutouts", || {
@@ -974,7 +979,11 @@ mod tests {
             ("max_cutouts = 0\n", Some("`max_cutouts`")),
             ("cutout_prob = 1.5\n", Some("`cutout_prob`")),
             (
-                "cutout_prob = 0.8\nmax_cutouts = 8\nmin_cutout_px = 2\nmax_cutout_px = 16\n",
+                "cutout_pixel_color_prob = -0.1\n",
+                Some("`cutout_pixel_color_prob`"),
+            ),
+            (
+                "cutout_prob = 0.8\nmax_cutouts = 8\nmin_cutout_px = 2\nmax_cutout_px = 16\ncutout_pixel_color_prob = 0.5\n",
                 None,
             ),
         ] {
@@ -990,9 +999,10 @@ mod tests {
                             a.cutout_prob,
                             a.max_cutouts,
                             a.min_cutout_px,
-                            a.max_cutout_px
+                            a.max_cutout_px,
+                            a.cutout_pixel_color_prob
                         ),
-                        (0.8, 8, 2, 16)
+                        (0.8, 8, 2, 16, 0.5)
                     );
                 }
                 (Some(n), Err(e)) => assert!(e.to_string().contains(n), "{n}: {e}"),

@@ -51,6 +51,9 @@ pub fn configs(recipe: &EncoderRecipe) -> (TrainConfig, EncoderConfig) {
     if let Some(px) = recipe.max_cutout_px {
         train.augment.max_cutout_px = px;
     }
+    if let Some(p) = recipe.cutout_pixel_color_prob {
+        train.augment.cutout_pixel_color_prob = p;
+    }
     if let Some(p) = recipe.color_jitter_prob {
         train.augment.color_jitter_prob = p;
     }
