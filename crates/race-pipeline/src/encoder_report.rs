@@ -36,7 +36,11 @@
 //! (similarities) and `encoder-tsne.png`, the paper's figure: a 2-D t-SNE
 //! map per track of the lap's embeddings under each disturbance (orange)
 //! against its training augmentation (blue): random convolution for hue and
-//! brightness, cutout-color for blue boxes and random objects.
+//! brightness, cutout-color for blue boxes and random objects; and
+//! `<out>-views.png`, the first encoder's detections (magenta, score ≥ the
+//! confidence threshold) against the positive gates (green) on four
+//! viewpoints per track, clean, hue +0.5 and among 60 blue boxes side by
+//! side.
 
 use std::collections::BTreeMap;
 
@@ -165,6 +169,98 @@ const CONDITIONS: [Condition; 9] = [
         objects: 60,
     },
 ];
+
+/// Columns of the figure of views with their detections
+/// (`<out>-views.png`): the conditions shown side by side.
+const VIEW_CONDITIONS: [&str; 3] = ["clean", "hue +0.5", "60 blue boxes"];
+
+/// Rows of that figure per track: the first viewpoints whose clean view
+/// holds a positive gate of 8 px or more.
+const VIEW_ROWS_PER_TRACK: usize = 4;
+
+/// Upscaling of each view in that figure.
+const VIEW_SCALE: usize = 4;
+
+/// One tile of the views figure: an RGB8 image, its positive gates' boxes
+/// and the detections above the confidence threshold.
+struct ViewTile {
+    width: usize,
+    height: usize,
+    rgb: Vec<u8>,
+    gates: Vec<[f32; 4]>,
+    detections: Vec<[f32; 4]>,
+}
+
+/// Draws the outline of `bbox` (pixels of the unscaled image) into an
+/// RGB8 image of `w × h` scaled by `scale`, `thick` pixels wide.
+fn draw_box(rgb: &mut [u8], w: usize, h: usize, bbox: [f32; 4], color: [u8; 3], thick: usize) {
+    let clamp = |v: f32, hi: usize| (v.max(0.0) as usize).min(hi.saturating_sub(1));
+    let (x0, y0) = (clamp(bbox[0], w), clamp(bbox[1], h));
+    let (x1, y1) = (clamp(bbox[2], w), clamp(bbox[3], h));
+    let mut put = |x: usize, y: usize| {
+        if x < w && y < h {
+            rgb[(y * w + x) * 3..][..3].copy_from_slice(&color);
+        }
+    };
+    for t in 0..thick {
+        for x in x0..=x1 {
+            put(x, y0 + t);
+            put(x, y1.saturating_sub(t));
+        }
+        for y in y0..=y1 {
+            put(x0 + t, y);
+            put(x1.saturating_sub(t), y);
+        }
+    }
+}
+
+/// Writes the tiles as a grid of `cols` columns: each view enlarged
+/// [`VIEW_SCALE`] times, the positive gates' boxes in green (just outside
+/// their edges), the detections in magenta.
+fn save_views_png(path: &str, tiles: &[ViewTile], cols: usize) -> Result<()> {
+    let Some(first) = tiles.first() else {
+        return Ok(());
+    };
+    let (w, h) = (first.width * VIEW_SCALE, first.height * VIEW_SCALE);
+    let rows = tiles.len().div_ceil(cols);
+    let b = 4;
+    let (gw, gh) = (cols * (w + b) + b, rows * (h + b) + b);
+    let mut grid = vec![255u8; gw * gh * 3];
+    let sc = VIEW_SCALE as f32;
+    let scaled = |bb: &[f32; 4]| [bb[0] * sc, bb[1] * sc, bb[2] * sc - 1.0, bb[3] * sc - 1.0];
+    for (k, t) in tiles.iter().enumerate() {
+        let mut img = Vec::with_capacity(w * h * 3);
+        for y in 0..h {
+            for x in 0..w {
+                let o = ((y / VIEW_SCALE) * t.width + x / VIEW_SCALE) * 3;
+                img.extend_from_slice(&t.rgb[o..o + 3]);
+            }
+        }
+        // The gates' boxes 2 px outside their edge, so that a detection on
+        // the same box shows beside it rather than over it.
+        for g in &t.gates {
+            let [x0, y0, x1, y1] = scaled(g);
+            draw_box(
+                &mut img,
+                w,
+                h,
+                [x0 - 3.0, y0 - 3.0, x1 + 3.0, y1 + 3.0],
+                [40, 230, 60],
+                2,
+            );
+        }
+        for d in &t.detections {
+            draw_box(&mut img, w, h, scaled(d), [255, 0, 200], 2);
+        }
+        let (c, r) = (k % cols, k / cols);
+        for y in 0..h {
+            let dst = ((r * (h + b) + b + y) * gw + c * (w + b) + b) * 3;
+            grid[dst..dst + w * 3].copy_from_slice(&img[y * w * 3..(y + 1) * w * 3]);
+        }
+    }
+    gate_render::image::write_png(std::path::Path::new(path), gw as u32, gh as u32, &grid)?;
+    Ok(())
+}
 
 /// The t-SNE panels: (disturbance, its training augmentation).
 const TSNE: [(&str, &str); 4] = [
@@ -499,6 +595,9 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
     let mut probe: Vec<(Vec<f32>, Vec<[f64; 2]>)> = vec![(Vec::new(), Vec::new()); encoders.len()];
     let mut lap_frames = BTreeMap::new();
     let mut sources = Vec::new();
+    // The views figure: [track][condition column][row] tiles of the first
+    // encoder.
+    let mut view_tiles: Vec<Vec<Vec<ViewTile>>> = Vec::new();
     let bar = ProgressBar::new((tracks.len() * CONDITIONS.len()) as u64);
     for (ti, name) in tracks.iter().enumerate() {
         let track = Track::load(name)?;
@@ -530,6 +629,8 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
         lap_frames.insert(name.to_string(), lap.len());
         let apart = ((0.5 / dt) as usize).div_ceil(stride).max(1);
         let mut lap_z: Vec<BTreeMap<&str, Vec<f32>>> = vec![BTreeMap::new(); encoders.len()];
+        let mut shown: Vec<usize> = Vec::new();
+        view_tiles.push((0..VIEW_CONDITIONS.len()).map(|_| Vec::new()).collect());
         for (ci, c) in CONDITIONS.iter().enumerate() {
             let scene = scene_for(&track, c, seed + ti as u64);
             let mut views = Vec::with_capacity(renderers.len());
@@ -556,6 +657,39 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                             .to_vec(),
                     )?;
                     let dets = decode(&enc.heads(&chunk)?, 0.01, &det)?;
+                    if ei == 0 {
+                        let px = enc.config().image_size as f32 / 64.0;
+                        if ci == 0 {
+                            for k in 0..n {
+                                let big = truth[start + k].iter().any(|g| {
+                                    det.role(g) == byol_encoder::GateRole::Positive
+                                        && byol_encoder::gate_size_px(g) >= 8.0 * px
+                                });
+                                if big && shown.len() < VIEW_ROWS_PER_TRACK {
+                                    shown.push(start + k);
+                                }
+                            }
+                        }
+                        if let Some(col) = VIEW_CONDITIONS.iter().position(|v| *v == c.name) {
+                            for &i in shown.iter().filter(|&&i| (start..start + n).contains(&i)) {
+                                view_tiles[ti][col].push(ViewTile {
+                                    width: imgs.width,
+                                    height: imgs.height,
+                                    rgb: imgs.view(i).to_vec(),
+                                    gates: truth[i]
+                                        .iter()
+                                        .filter(|g| det.role(g) == byol_encoder::GateRole::Positive)
+                                        .map(|g| g.bbox_px)
+                                        .collect(),
+                                    detections: dets[i - start]
+                                        .iter()
+                                        .filter(|d| d.score >= det.conf_threshold)
+                                        .map(|d| d.bbox_px)
+                                        .collect(),
+                                });
+                            }
+                        }
+                    }
                     for (k, dd) in dets.iter().enumerate() {
                         acc[ei][ci].add(dd, &truth[start + k]);
                         for band in &mut size_acc[ei][ci] {
@@ -836,6 +970,18 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
         450,
     )?;
     scatter_grid(format!("{out}-tsne.png"), &tsne_panels, 4, 1600, 1200)?;
+    // Row-major: each viewpoint's conditions side by side.
+    let mut tiles = Vec::new();
+    for track in view_tiles {
+        let rows = track.iter().map(Vec::len).min().unwrap_or(0);
+        let mut cols: Vec<_> = track.into_iter().map(|c| c.into_iter()).collect();
+        for _ in 0..rows {
+            for col in &mut cols {
+                tiles.extend(col.next());
+            }
+        }
+    }
+    save_views_png(&format!("{out}-views.png"), &tiles, VIEW_CONDITIONS.len())?;
     let report = Report {
         command: command_line(),
         git_revision: git_revision(),
@@ -846,6 +992,8 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
         encoders: encoders.iter().map(|e| e.0.clone()).zip(results).collect(),
     };
     write_json(format!("{out}.json"), &report)?;
-    println!("wrote {out}.json, {out}-detection.png, {out}-alignment.png, {out}-tsne.png");
+    println!(
+        "wrote {out}.json, {out}-detection.png, {out}-alignment.png, {out}-tsne.png, {out}-views.png"
+    );
     Ok(())
 }
