@@ -28,6 +28,9 @@
 //!   shift: how far a disturbance moves the embedding, over how far a change
 //!   of pose (≥ 0.5 s) moves it;
 //!
+//! - among the distractors, AP50 of gates of 8 px and more with each view
+//!   standardised by its clean view's statistics instead of its own: the
+//!   share of the loss due to the per-image input standardisation alone;
 //! - a linear probe: R² of ridge regression from z to the image position
 //!   of the largest visible gate (how much position a read-out recovers);
 //!
@@ -191,6 +194,38 @@ struct ViewTile {
     detections: Vec<[f32; 4]>,
 }
 
+/// Images `start..start + n` of `views` as the network's input, each
+/// standardised with the mean and deviation of the same image of `stats`
+/// (its clean view) rather than its own, as `GateEncoder::standardise`
+/// computes them (over all pixels and channels, 1e-4 under the root).
+fn standardised_with(
+    views: &ImageBatch,
+    stats: &ImageBatch,
+    start: usize,
+    n: usize,
+    device: &candle_core::Device,
+) -> Result<candle_core::Tensor> {
+    let len = views.image_len();
+    let mut y = Vec::with_capacity(n * len);
+    for i in start..start + n {
+        let clean: Vec<f32> = stats.view(i).iter().map(|&b| b as f32 / 255.0).collect();
+        let mean = clean.iter().sum::<f32>() / len as f32;
+        let var = clean.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / len as f32;
+        let std = (var + 1e-4).sqrt();
+        y.extend(
+            views
+                .view(i)
+                .iter()
+                .map(|&b| (b as f32 / 255.0 - mean) / std),
+        );
+    }
+    Ok(candle_core::Tensor::from_vec(
+        y,
+        (n, views.height, views.width, 3),
+        device,
+    )?)
+}
+
 /// Draws the outline of `bbox` (pixels of the unscaled image) into an
 /// RGB8 image of `w × h` scaled by `scale`, `thick` pixels wide.
 fn draw_box(rgb: &mut [u8], w: usize, h: usize, bbox: [f32; 4], color: [u8; 3], thick: usize) {
@@ -282,6 +317,11 @@ struct EncoderResult {
     /// 8 px and more matched at [`LOOSE_IOU`] ([`LOOSE_BAND`]) and scored
     /// where wholly visible ([`VISIBLE_BAND`]).
     detection_by_size: BTreeMap<String, BTreeMap<String, DetectionMetrics>>,
+    /// Per distractor condition, gates of 8 px and more detected with each
+    /// view standardised by its clean view's mean and deviation instead of
+    /// its own ([`standardised_with`]): what the input normalisation alone
+    /// costs among the distractors.
+    detection_clean_statistics: BTreeMap<String, DetectionMetrics>,
     /// Mean cos(clean, disturbed) along the lap, per disturbance (mean over tracks).
     alignment: BTreeMap<String, f64>,
     /// Per track.
@@ -598,6 +638,19 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
     // The views figure: [track][condition column][row] tiles of the first
     // encoder.
     let mut view_tiles: Vec<Vec<Vec<ViewTile>>> = Vec::new();
+    // [encoder][condition]: gates ≥ 8 px with the clean view's statistics.
+    let mut clean_stats_acc: Vec<Vec<MetricsAccumulator>> = encoders
+        .iter()
+        .map(|(_, _, e)| {
+            let px = e.config().image_size as f32 / 64.0;
+            CONDITIONS
+                .iter()
+                .map(|_| MetricsAccumulator::for_sizes(det, 8.0 * px, f32::INFINITY))
+                .collect()
+        })
+        .collect();
+    // The clean views of the current track, per renderer.
+    let mut clean_views: Vec<ImageBatch> = Vec::new();
     let bar = ProgressBar::new((tracks.len() * CONDITIONS.len()) as u64);
     for (ti, name) in tracks.iter().enumerate() {
         let track = Track::load(name)?;
@@ -643,6 +696,9 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                     .collect();
                 let lap_imgs = renderer.render(&lap, &settings(c))?;
                 views.push((imgs, truth, lap_imgs));
+            }
+            if ci == 0 {
+                clean_views = views.iter().map(|v| v.0.clone()).collect();
             }
             for (ei, (_, _, enc)) in encoders.iter().enumerate() {
                 let (imgs, truth, lap_imgs) = &views[renderer_of[ei]];
@@ -696,6 +752,17 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                             band.add(dd, &truth[start + k]);
                         }
                         track_acc.add(dd, &truth[start + k]);
+                    }
+                }
+                if c.blue_boxes > 0 || c.objects > 0 {
+                    let stats = &clean_views[renderer_of[ei]];
+                    for start in (0..imgs.n).step_by(256) {
+                        let n = (imgs.n - start).min(256);
+                        let y = standardised_with(imgs, stats, start, n, enc.device())?;
+                        let dets = decode(&enc.net().forward_standardised(&y)?, 0.01, &det)?;
+                        for (k, dd) in dets.iter().enumerate() {
+                            clean_stats_acc[ei][ci].add(dd, &truth[start + k]);
+                        }
                     }
                 }
                 results[ei]
@@ -818,6 +885,10 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                     .map(|(band, a)| (band.to_string(), a.finish()))
                     .collect(),
             );
+            if c.blue_boxes > 0 || c.objects > 0 {
+                r.detection_clean_statistics
+                    .insert(c.name.to_string(), clean_stats_acc[ei][ci].finish());
+            }
         }
         for (k, v) in &align_acc[ei] {
             r.alignment.insert(k.clone(), mean(v));
@@ -868,6 +939,31 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                 .collect();
             println!("| {} | {} |", c.name, cells.join(" | "));
         }
+    }
+    println!(
+        "\n| AP50, gates ≥ 8 px: own statistics / the clean view's | {} |",
+        encoders
+            .iter()
+            .map(|e| e.0.clone())
+            .collect::<Vec<_>>()
+            .join(" | ")
+    );
+    println!("|---|{}", "---|".repeat(encoders.len()));
+    for c in CONDITIONS
+        .iter()
+        .filter(|c| c.blue_boxes > 0 || c.objects > 0)
+    {
+        let cells: Vec<String> = results
+            .iter()
+            .map(|r| {
+                format!(
+                    "{:.3} / {:.3}",
+                    r.detection_by_size[c.name][SIZE_BANDS[3].0].ap50,
+                    r.detection_clean_statistics[c.name].ap50
+                )
+            })
+            .collect();
+        println!("| {} | {} |", c.name, cells.join(" | "));
     }
     println!(
         "\n| embedding cos(clean, ·) | {} |",
