@@ -465,7 +465,7 @@ fn augmented(images: &ImageBatch, cfg: &AugmentConfig, seed: u64) -> Result<Imag
 }
 
 /// A deterministic 2-D t-SNE map of the rows of `z` (`d` floats each).
-fn tsne(z: &[f32], d: usize, seed: u64) -> Vec<(f64, f64)> {
+fn tsne(z: &[f32], d: usize, seed: u64) -> Result<Vec<(f64, f64)>> {
     use rand::SeedableRng;
     use rand_distr::Distribution;
     let rows: Vec<&[f32]> = z.chunks(d).collect();
@@ -474,19 +474,29 @@ fn tsne(z: &[f32], d: usize, seed: u64) -> Vec<(f64, f64)> {
     let init: Vec<f32> = (0..rows.len() * 2)
         .map(|_| normal.sample(&mut rng))
         .collect();
-    let y = bhtsne::tSNE::<f32, &[f32], 2>::new(&rows)
-        .perplexity(20.0)
-        .epochs(1000)
-        .initial_embedding(init)
-        .barnes_hut(0.5, |a, b| {
-            a.iter()
-                .zip(b.iter())
-                .map(|(p, q)| (p - q).powi(2))
-                .sum::<f32>()
-                .sqrt()
-        })
-        .embedding();
-    y.chunks(2).map(|p| (p[0] as f64, p[1] as f64)).collect()
+    // bhtsne sums its gradients in rayon's parallel iterators, whose
+    // rounding follows the work-stealing: on a one-thread pool the map is
+    // the same on every run.
+    let run = || {
+        bhtsne::tSNE::<f32, &[f32], 2>::new(&rows)
+            .perplexity(20.0)
+            .epochs(1000)
+            .initial_embedding(init)
+            .barnes_hut(0.5, |a, b| {
+                a.iter()
+                    .zip(b.iter())
+                    .map(|(p, q)| (p - q).powi(2))
+                    .sum::<f32>()
+                    .sqrt()
+            })
+            .embedding()
+    };
+    let y = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .context("a one-thread pool for the t-SNE")?
+        .install(run);
+    Ok(y.chunks(2).map(|p| (p[0] as f64, p[1] as f64)).collect())
 }
 
 /// The report's settings (the `encoder_report` example's flags).
@@ -860,7 +870,7 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                 for (dist, aug) in TSNE {
                     let mut z = lap_z[ei][aug].clone();
                     z.extend_from_slice(&lap_z[ei][dist]);
-                    let pts = tsne(&z, d, seed);
+                    let pts = tsne(&z, d, seed)?;
                     let (a, b) = pts.split_at(n);
                     tsne_panels.push(Panel {
                         title: format!("{name}: {dist} vs {aug} ({label})"),
