@@ -34,16 +34,16 @@
 //! - a linear probe: R² of ridge regression from z to the image position
 //!   of the largest visible gate (how much position a read-out recovers);
 //!
-//! for the BYOL encoder and the detection-only ablation, plus three PNGs:
+//! for the BYOL encoder and the detection-only ablation, plus four PNGs:
 //! `encoder-detection.png` (AP50 per condition), `encoder-alignment.png`
-//! (similarities) and `encoder-tsne.png`, the paper's figure: a 2-D t-SNE
+//! (similarities), `encoder-tsne.png`, the paper's figure: a 2-D t-SNE
 //! map per track of the lap's embeddings under each disturbance (orange)
 //! against its training augmentation (blue): random convolution for hue and
-//! brightness, cutout-color for blue boxes and random objects; and
-//! `<out>-views.png`, the first encoder's detections (magenta, score ≥ the
-//! confidence threshold) against the positive gates (green) on four
-//! viewpoints per track, clean, hue +0.5 and among 60 blue boxes side by
-//! side.
+//! brightness, cutout-color for blue boxes and random objects (computed on
+//! one thread, so the same map on every run), and `encoder-views.png`, the
+//! first encoder's detections (magenta, score ≥ the confidence threshold)
+//! against the positive gates (green) on four viewpoints per track, clean,
+//! hue +0.5 and among 60 blue boxes side by side.
 
 use std::collections::BTreeMap;
 

@@ -237,17 +237,17 @@ pub fn encoder_extras(path: &Path) -> Option<String> {
             a.paste_prob
         ));
     }
-    let paper = byol_encoder::AugmentConfig::default();
+    let defaults = byol_encoder::AugmentConfig::default();
     if (
         a.cutout_prob,
         a.max_cutouts,
         a.min_cutout_px,
         a.max_cutout_px,
     ) != (
-        paper.cutout_prob,
-        paper.max_cutouts,
-        paper.min_cutout_px,
-        paper.max_cutout_px,
+        defaults.cutout_prob,
+        defaults.max_cutouts,
+        defaults.min_cutout_px,
+        defaults.max_cutout_px,
     ) {
         parts.push(format!(
             "cutout-color at p = {}, up to {} rectangles of {}–{} px (default: p = {}, up to {} of {}–{} px)",
@@ -255,10 +255,10 @@ pub fn encoder_extras(path: &Path) -> Option<String> {
             a.max_cutouts,
             a.min_cutout_px,
             a.max_cutout_px,
-            paper.cutout_prob,
-            paper.max_cutouts,
-            paper.min_cutout_px,
-            paper.max_cutout_px
+            defaults.cutout_prob,
+            defaults.max_cutouts,
+            defaults.min_cutout_px,
+            defaults.max_cutout_px
         ));
     }
     if a.cutout_pixel_color_prob > 0.0 {
