@@ -187,8 +187,6 @@ const VIEW_SCALE: usize = 4;
 /// One tile of the views figure: an RGB8 image, its positive gates' boxes
 /// and the detections above the confidence threshold.
 struct ViewTile {
-    width: usize,
-    height: usize,
     rgb: Vec<u8>,
     gates: Vec<[f32; 4]>,
     detections: Vec<[f32; 4]>,
@@ -249,34 +247,26 @@ fn draw_box(rgb: &mut [u8], w: usize, h: usize, bbox: [f32; 4], color: [u8; 3], 
     }
 }
 
-/// Writes the tiles as a grid of `cols` columns: each view enlarged
+/// Writes the tiles (`size × size` views) as a grid of `cols` columns
+/// (`ImageBatch::save_grid_png`): each view enlarged
 /// [`VIEW_SCALE`] times, the positive gates' boxes in green (just outside
 /// their edges), the detections in magenta.
-fn save_views_png(path: &str, tiles: &[ViewTile], cols: usize) -> Result<()> {
-    let Some(first) = tiles.first() else {
+fn save_views_png(path: &str, tiles: &[ViewTile], cols: usize, size: usize) -> Result<()> {
+    if tiles.is_empty() {
         return Ok(());
-    };
-    let (w, h) = (first.width * VIEW_SCALE, first.height * VIEW_SCALE);
-    let rows = tiles.len().div_ceil(cols);
-    let b = 4;
-    let (gw, gh) = (cols * (w + b) + b, rows * (h + b) + b);
-    let mut grid = vec![255u8; gw * gh * 3];
+    }
+    let rgb: Vec<u8> = tiles.iter().flat_map(|t| t.rgb.iter().copied()).collect();
+    let mut big = ImageBatch::from_raw(tiles.len(), size, size, rgb)?.upscaled(VIEW_SCALE);
+    let (w, h, len) = (big.width, big.height, big.image_len());
     let sc = VIEW_SCALE as f32;
     let scaled = |bb: &[f32; 4]| [bb[0] * sc, bb[1] * sc, bb[2] * sc - 1.0, bb[3] * sc - 1.0];
-    for (k, t) in tiles.iter().enumerate() {
-        let mut img = Vec::with_capacity(w * h * 3);
-        for y in 0..h {
-            for x in 0..w {
-                let o = ((y / VIEW_SCALE) * t.width + x / VIEW_SCALE) * 3;
-                img.extend_from_slice(&t.rgb[o..o + 3]);
-            }
-        }
+    for (t, img) in tiles.iter().zip(big.data.chunks_mut(len)) {
         // The gates' boxes 2 px outside their edge, so that a detection on
         // the same box shows beside it rather than over it.
         for g in &t.gates {
             let [x0, y0, x1, y1] = scaled(g);
             draw_box(
-                &mut img,
+                img,
                 w,
                 h,
                 [x0 - 3.0, y0 - 3.0, x1 + 3.0, y1 + 3.0],
@@ -285,15 +275,11 @@ fn save_views_png(path: &str, tiles: &[ViewTile], cols: usize) -> Result<()> {
             );
         }
         for d in &t.detections {
-            draw_box(&mut img, w, h, scaled(d), [255, 0, 200], 2);
-        }
-        let (c, r) = (k % cols, k / cols);
-        for y in 0..h {
-            let dst = ((r * (h + b) + b + y) * gw + c * (w + b) + b) * 3;
-            grid[dst..dst + w * 3].copy_from_slice(&img[y * w * 3..(y + 1) * w * 3]);
+            draw_box(img, w, h, scaled(d), [255, 0, 200], 2);
         }
     }
-    gate_render::image::write_png(std::path::Path::new(path), gw as u32, gh as u32, &grid)?;
+    let all: Vec<usize> = (0..tiles.len()).collect();
+    big.save_grid_png(&all, cols, path)?;
     Ok(())
 }
 
@@ -739,8 +725,6 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
                         if let Some(col) = VIEW_CONDITIONS.iter().position(|v| *v == c.name) {
                             for &i in shown.iter().filter(|&&i| (start..start + n).contains(&i)) {
                                 view_tiles[ti][col].push(ViewTile {
-                                    width: imgs.width,
-                                    height: imgs.height,
                                     rgb: imgs.view(i).to_vec(),
                                     gates: truth[i]
                                         .iter()
@@ -950,15 +934,13 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
             println!("| {} | {} |", c.name, cells.join(" | "));
         }
     }
-    println!(
-        "\n| AP50, gates ≥ 8 px: own statistics / the clean view's | {} |",
-        encoders
-            .iter()
-            .map(|e| e.0.clone())
-            .collect::<Vec<_>>()
-            .join(" | ")
-    );
-    println!("|---|{}", "---|".repeat(encoders.len()));
+    // A table's header: its title, then one column per encoder.
+    let header = |title: &str| {
+        let names: Vec<&str> = encoders.iter().map(|e| e.0.as_str()).collect();
+        println!("\n| {title} | {} |", names.join(" | "));
+        println!("|---|{}", "---|".repeat(names.len()));
+    };
+    header("AP50, gates ≥ 8 px: own statistics / the clean view's");
     for c in CONDITIONS
         .iter()
         .filter(|c| c.blue_boxes > 0 || c.objects > 0)
@@ -975,15 +957,7 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
             .collect();
         println!("| {} | {} |", c.name, cells.join(" | "));
     }
-    println!(
-        "\n| embedding cos(clean, ·) | {} |",
-        encoders
-            .iter()
-            .map(|e| e.0.clone())
-            .collect::<Vec<_>>()
-            .join(" | ")
-    );
-    println!("|---|{}", "---|".repeat(encoders.len()));
+    header("embedding cos(clean, ·)");
     for c in CONDITIONS.iter().skip(1) {
         let cells: Vec<String> = results
             .iter()
@@ -1087,7 +1061,12 @@ pub fn run(args: &ReportArgs, registry: &crate::registry::Registry) -> Result<()
             }
         }
     }
-    save_views_png(&format!("{out}-views.png"), &tiles, VIEW_CONDITIONS.len())?;
+    save_views_png(
+        &format!("{out}-views.png"),
+        &tiles,
+        VIEW_CONDITIONS.len(),
+        encoders[0].2.config().image_size,
+    )?;
     let report = Report {
         command: command_line(),
         git_revision: git_revision(),
