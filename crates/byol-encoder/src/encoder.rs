@@ -4,6 +4,7 @@
 //! image [N, S, S, 3] u8 → f32 in [0, 1] → per-image standardisation
 //! backbone: five 3×3 stride-2 convolutions (ReLU) → C3 (S/8), C4 (S/16), C5 (S/32)
 //! neck (top-down, FPN-like): N5 = 1×1(C5); N4 = 3×3(1×1(C4) + up(N5)); N3 = 3×3(1×1(C3) + up(N4))
+//!       (`neck = lateral`: N4 = 3×3(1×1(C4)), N3 = 3×3(1×1(C3)), no path between scales)
 //! head: one 1×1 convolution per scale → [N, h, w, 13]
 //!       (objectness logit, box dx dy ln w ln h, four corners' dx dy)
 //! embedding z: each head output (objectness as a probability) average-pooled to a grid
@@ -61,6 +62,9 @@ pub struct EncoderConfig {
     /// How the head outputs are pooled into the embedding (default:
     /// [`Pooling::Mean`], the shipped encoders' read-out).
     pub pooling: Pooling,
+    /// How the scales' features are joined before the heads (default:
+    /// [`Neck::TopDown`], the shipped encoders' FPN-like neck).
+    pub neck: Neck,
 }
 
 impl Default for EncoderConfig {
@@ -71,6 +75,52 @@ impl Default for EncoderConfig {
             neck_channels: 32,
             pool_grids: [2, 2, 2],
             pooling: Pooling::Mean,
+            neck: Neck::TopDown,
+        }
+    }
+}
+
+/// How [`GateEncoder`] joins its backbone's scales before the heads; both
+/// have the same tensors (`lateral.*`, `neck.*`), so the same parameter
+/// count and checkpoint layout.
+///
+/// With [`Neck::TopDown`] every scale's head also sees the stride-32
+/// features of the whole image, upsampled: a change anywhere in the image
+/// (e.g. many blue boxes) reaches every cell. With [`Neck::Lateral`] a
+/// head sees only its own scale's receptive field (at 64 px: 31 px at
+/// stride 8, 63 px at stride 16, each about twice the gates assigned to
+/// it), as SSD's heads do, without FPN's top-down path.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Neck {
+    /// `N5 = 1×1(C5)`, `N4 = 3×3(1×1(C4) + up(N5))`,
+    /// `N3 = 3×3(1×1(C3) + up(N4))` (FPN, Lin et al. 2017).
+    #[default]
+    TopDown,
+    /// `N5 = 1×1(C5)`, `N4 = 3×3(1×1(C4))`, `N3 = 3×3(1×1(C3))`.
+    Lateral,
+}
+
+impl std::fmt::Display for Neck {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Neck::TopDown => "top-down",
+            Neck::Lateral => "lateral",
+        })
+    }
+}
+
+impl std::str::FromStr for Neck {
+    type Err = EncoderError;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "top-down" => Ok(Neck::TopDown),
+            "lateral" => Ok(Neck::Lateral),
+            other => Err(EncoderError::Config {
+                field: "neck",
+                reason: format!("expected `top-down` or `lateral`, got `{other}`"),
+            }),
         }
     }
 }
@@ -314,10 +364,17 @@ impl GateEncoder {
             y = conv.forward(&y)?.relu()?;
             feats.push(y.clone());
         }
+        let top_down = self.cfg.neck == Neck::TopDown;
         let n5 = self.lateral[2].forward(&feats[4])?;
-        let n4 = (self.lateral[1].forward(&feats[3])? + upsample2x(&n5)?)?;
+        let mut n4 = self.lateral[1].forward(&feats[3])?;
+        if top_down {
+            n4 = (n4 + upsample2x(&n5)?)?;
+        }
         let n4 = self.neck[1].forward(&n4)?.relu()?;
-        let n3 = (self.lateral[0].forward(&feats[2])? + upsample2x(&n4)?)?;
+        let mut n3 = self.lateral[0].forward(&feats[2])?;
+        if top_down {
+            n3 = (n3 + upsample2x(&n4)?)?;
+        }
         let n3 = self.neck[0].forward(&n3)?.relu()?;
         Ok(HeadOutputs {
             levels: [

@@ -213,6 +213,7 @@ pub(crate) struct NetPlan {
     neck: [ConvPlan; 2],
     head: [ConvPlan; 3],
     size: usize,
+    top_down: bool,
 }
 
 /// Per-thread buffers, reused from image to image.
@@ -252,6 +253,7 @@ impl NetPlan {
             neck: [plan(&parts.2[0])?, plan(&parts.2[1])?],
             head: [plan(&parts.3[0])?, plan(&parts.3[1])?, plan(&parts.3[2])?],
             size: net.config().image_size,
+            top_down: net.config().neck == crate::Neck::TopDown,
         })
     }
 
@@ -272,13 +274,18 @@ impl NetPlan {
         // N5 = 1×1(C5).
         let (s5, s4, s3) = (sides[4], sides[3], sides[2]);
         self.lateral[2].run(&s.feats[4], (s5, s5), false, batch, &mut s.cols, &mut s.n5);
-        // N4 = 3×3(1×1(C4) + up(N5)), ReLU.
+        // N4 = 3×3(1×1(C4) + up(N5)), ReLU (without `+ up(N5)` for
+        // `Neck::Lateral`).
         self.lateral[1].run(&s.feats[3], (s4, s4), false, batch, &mut s.cols, &mut s.sum);
-        add_upsampled(&mut s.sum, &s.n5, s5, c);
+        if self.top_down {
+            add_upsampled(&mut s.sum, &s.n5, s5, c);
+        }
         self.neck[1].run(&s.sum, (s4, s4), true, batch, &mut s.cols, &mut s.n4);
-        // N3 = 3×3(1×1(C3) + up(N4)), ReLU.
+        // N3 = 3×3(1×1(C3) + up(N4)), ReLU (likewise).
         self.lateral[0].run(&s.feats[2], (s3, s3), false, batch, &mut s.cols, &mut s.sum);
-        add_upsampled(&mut s.sum, &s.n4, s4, c);
+        if self.top_down {
+            add_upsampled(&mut s.sum, &s.n4, s4, c);
+        }
         self.neck[0].run(&s.sum, (s3, s3), true, batch, &mut s.cols, &mut s.n3);
         // Heads on N3, N4 and ReLU(N5).
         s.n5_relu.clear();
@@ -450,8 +457,15 @@ mod tests {
     /// does not depend on the CPU: bit for bit on any machine.
     #[test]
     fn per_image_path_equals_the_graph_bit_for_bit() {
+        for neck in [crate::Neck::TopDown, crate::Neck::Lateral] {
+            per_image_path_equals_the_graph_with(neck);
+        }
+    }
+
+    fn per_image_path_equals_the_graph_with(neck: crate::Neck) {
         let cfg = EncoderConfig {
             backbone_channels: [8, 16, 32, 48, 56],
+            neck,
             ..EncoderConfig::default()
         };
         let enc = Encoder::new(cfg, 3).expect("encoder");
@@ -465,7 +479,7 @@ mod tests {
                     &graph.levels[l],
                     &fast.levels[l],
                     true,
-                    &format!("{n} images, level {l}"),
+                    &format!("{neck} neck, {n} images, level {l}"),
                 );
             }
             let z = enc.embed(&imgs).expect("embed");
@@ -473,7 +487,7 @@ mod tests {
                 &graph_embed(&enc, &imgs),
                 &z,
                 true,
-                &format!("{n} images, embedding"),
+                &format!("{neck} neck, {n} images, embedding"),
             );
         }
     }

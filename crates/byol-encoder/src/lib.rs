@@ -23,8 +23,8 @@ pub use detect::{
     iou,
 };
 pub use encoder::{
-    Encoder, EncoderConfig, GateEncoder, HEAD_CHANNELS, HeadOutputs, LEVELS, Pooling, STRIDES,
-    adaptive_bin, images_to_tensor,
+    Encoder, EncoderConfig, GateEncoder, HEAD_CHANNELS, HeadOutputs, LEVELS, Neck, Pooling,
+    STRIDES, adaptive_bin, images_to_tensor,
 };
 pub use error::{EncoderError, Result};
 pub use train::{StepLosses, TrainConfig, Trainer, evaluate_detection};

@@ -298,3 +298,68 @@ fn forward_is_standardise_then_forward_standardised() {
         other => panic!("expected an Images error, got {:?}", other.map(|_| ())),
     }
 }
+
+/// A configuration written before `neck` existed reads as `TopDown`; the
+/// names parse and print back; a wrong name is a typed error naming it.
+#[test]
+fn neck_parses_and_defaults_to_top_down() {
+    use byol_encoder::Neck;
+    let old = r#"{"image_size":64,"backbone_channels":[8,16,32,64,64],"neck_channels":32,"pool_grids":[2,2,2],"pooling":"mean"}"#;
+    let cfg: EncoderConfig = serde_json::from_str(old).expect("old config");
+    assert_eq!(cfg.neck, Neck::TopDown);
+    for n in [Neck::TopDown, Neck::Lateral] {
+        assert_eq!(n.to_string().parse::<Neck>().expect("parse"), n);
+    }
+    match "bottom-up".parse::<Neck>() {
+        Err(EncoderError::Config { field, reason }) => {
+            assert_eq!(field, "neck");
+            assert!(reason.contains("bottom-up"), "{reason}");
+        }
+        other => panic!("`bottom-up` accepted: {other:?}"),
+    }
+}
+
+/// With the lateral neck the top three rows of stride-8 cells see only the
+/// image's top 32 rows (their receptive field): changing the rows from 40
+/// down leaves them as they were, while the top-down neck carries the
+/// change to them through the stride-16 and stride-32 features.
+#[test]
+fn the_lateral_neck_keeps_each_cell_to_its_receptive_field() {
+    use byol_encoder::Neck;
+    let images = batch(1, 64);
+    for neck in [Neck::TopDown, Neck::Lateral] {
+        let cfg = EncoderConfig {
+            neck,
+            ..EncoderConfig::default()
+        };
+        let enc = Encoder::new(cfg, 9).expect("encoder");
+        let net = enc.net();
+        let x = byol_encoder::images_to_tensor(&images, enc.config(), enc.device()).expect("x");
+        let y = net.standardise(&x).expect("standardise");
+        // Rows 40..64 replaced by a bright bar.
+        let top = y.narrow(1, 0, 40).expect("top");
+        let bar = (y
+            .narrow(1, 40, 24)
+            .expect("bottom")
+            .ones_like()
+            .expect("ones")
+            * 3.0)
+            .expect("bar");
+        let changed = candle_core::Tensor::cat(&[top, bar], 1).expect("cat");
+        let rows = |h: &byol_encoder::HeadOutputs| {
+            h.levels[0]
+                .narrow(1, 0, 3)
+                .and_then(|t| t.flatten_all())
+                .and_then(|t| t.to_vec1::<f32>())
+                .expect("rows")
+        };
+        let a = rows(&net.forward_standardised(&y).expect("a"));
+        let b = rows(&net.forward_standardised(&changed).expect("b"));
+        assert_eq!(
+            a == b,
+            neck == Neck::Lateral,
+            "{neck} neck: top stride-8 rows unchanged = {}",
+            a == b
+        );
+    }
+}

@@ -73,6 +73,9 @@ pub fn configs(recipe: &EncoderRecipe) -> (TrainConfig, EncoderConfig) {
     if let Some(w) = recipe.width {
         enc = enc.scaled(w);
     }
+    if let Some(n) = recipe.neck {
+        enc.neck = n;
+    }
     (train, enc)
 }
 
@@ -303,6 +306,13 @@ mod tests {
             EncoderConfig::default().embedding_dim()
         );
         assert_eq!(train.detection.center_radius, 1.0);
+        assert_eq!(enc.neck, byol_encoder::Neck::TopDown);
+        let lateral = load::<EncoderRecipe, _>(
+            &file.with_file_name("encoder-giou-lateral.toml"),
+            &EncoderOverrides::default(),
+        )
+        .unwrap();
+        assert_eq!(configs(&lateral).1.neck, byol_encoder::Neck::Lateral);
         // The GIoU recipe: box loss, IoU-aware objectness and width reach
         // the configs, the rest is the clean recipe's; a flag overrides.
         let giou_file = file.with_file_name("encoder-giou.toml");
