@@ -4,7 +4,8 @@
 //! image [N, S, S, 3] u8 → f32 in [0, 1] → per-image standardisation
 //! backbone: five 3×3 stride-2 convolutions (ReLU) → C3 (S/8), C4 (S/16), C5 (S/32)
 //! neck (top-down, FPN-like): N5 = 1×1(C5); N4 = 3×3(1×1(C4) + up(N5)); N3 = 3×3(1×1(C3) + up(N4))
-//!       (`neck = lateral`: N4 = 3×3(1×1(C4)), N3 = 3×3(1×1(C3)), no path between scales)
+//!       (`neck = lateral`: N4 = 3×3(1×1(C4)), N3 = 3×3(1×1(C3)), no path between scales;
+//!       `neck = top-down-16`: N4 = 3×3(1×1(C4)), N3 as top-down, no path from stride 32)
 //! head: one 1×1 convolution per scale → [N, h, w, 13]
 //!       (objectness logit, box dx dy ln w ln h, four corners' dx dy)
 //! embedding z: each head output (objectness as a probability) average-pooled to a grid
@@ -85,11 +86,13 @@ impl Default for EncoderConfig {
 /// count and checkpoint layout.
 ///
 /// With [`Neck::TopDown`] every scale's head also sees the stride-32
-/// features of the whole image, upsampled: a change anywhere in the image
-/// (e.g. many blue boxes) reaches every cell. With [`Neck::Lateral`] a
-/// head sees only its own scale's receptive field (at 64 px: 31 px at
-/// stride 8, 63 px at stride 16, each about twice the gates assigned to
-/// it), as SSD's heads do, without FPN's top-down path.
+/// features, upsampled: at 64 px each of their cells covers the whole
+/// image but a border, so a change almost anywhere (e.g. many blue boxes)
+/// reaches every cell. With [`Neck::Lateral`] a head sees only its own
+/// scale's receptive field (at 64 px: 31 px at stride 8, 63 px at stride
+/// 16, each about twice the gates assigned to it), as SSD's heads do,
+/// without FPN's top-down path. [`Neck::TopDown16`] keeps the path from
+/// stride 16 to stride 8 and drops the one from stride 32.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Neck {
@@ -99,6 +102,21 @@ pub enum Neck {
     TopDown,
     /// `N5 = 1×1(C5)`, `N4 = 3×3(1×1(C4))`, `N3 = 3×3(1×1(C3))`.
     Lateral,
+    /// `N5 = 1×1(C5)`, `N4 = 3×3(1×1(C4))`, `N3 = 3×3(1×1(C3) + up(N4))`.
+    #[serde(rename = "top-down-16")]
+    TopDown16,
+}
+
+impl Neck {
+    /// Whether N4 adds the upsampled N5.
+    pub fn from_stride_32(self) -> bool {
+        self == Neck::TopDown
+    }
+
+    /// Whether N3 adds the upsampled N4.
+    pub fn from_stride_16(self) -> bool {
+        self != Neck::Lateral
+    }
 }
 
 impl std::fmt::Display for Neck {
@@ -106,6 +124,7 @@ impl std::fmt::Display for Neck {
         f.write_str(match self {
             Neck::TopDown => "top-down",
             Neck::Lateral => "lateral",
+            Neck::TopDown16 => "top-down-16",
         })
     }
 }
@@ -117,9 +136,10 @@ impl std::str::FromStr for Neck {
         match s {
             "top-down" => Ok(Neck::TopDown),
             "lateral" => Ok(Neck::Lateral),
+            "top-down-16" => Ok(Neck::TopDown16),
             other => Err(EncoderError::Config {
                 field: "neck",
-                reason: format!("expected `top-down` or `lateral`, got `{other}`"),
+                reason: format!("expected `top-down`, `lateral` or `top-down-16`, got `{other}`"),
             }),
         }
     }
@@ -364,15 +384,15 @@ impl GateEncoder {
             y = conv.forward(&y)?.relu()?;
             feats.push(y.clone());
         }
-        let top_down = self.cfg.neck == Neck::TopDown;
+        let neck = self.cfg.neck;
         let n5 = self.lateral[2].forward(&feats[4])?;
         let mut n4 = self.lateral[1].forward(&feats[3])?;
-        if top_down {
+        if neck.from_stride_32() {
             n4 = (n4 + upsample2x(&n5)?)?;
         }
         let n4 = self.neck[1].forward(&n4)?.relu()?;
         let mut n3 = self.lateral[0].forward(&feats[2])?;
-        if top_down {
+        if neck.from_stride_16() {
             n3 = (n3 + upsample2x(&n4)?)?;
         }
         let n3 = self.neck[0].forward(&n3)?.relu()?;

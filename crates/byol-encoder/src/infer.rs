@@ -213,7 +213,8 @@ pub(crate) struct NetPlan {
     neck: [ConvPlan; 2],
     head: [ConvPlan; 3],
     size: usize,
-    top_down: bool,
+    /// Which top-down paths the neck has.
+    joins: crate::Neck,
 }
 
 /// Per-thread buffers, reused from image to image.
@@ -253,7 +254,7 @@ impl NetPlan {
             neck: [plan(&parts.2[0])?, plan(&parts.2[1])?],
             head: [plan(&parts.3[0])?, plan(&parts.3[1])?, plan(&parts.3[2])?],
             size: net.config().image_size,
-            top_down: net.config().neck == crate::Neck::TopDown,
+            joins: net.config().neck,
         })
     }
 
@@ -274,16 +275,17 @@ impl NetPlan {
         // N5 = 1×1(C5).
         let (s5, s4, s3) = (sides[4], sides[3], sides[2]);
         self.lateral[2].run(&s.feats[4], (s5, s5), false, batch, &mut s.cols, &mut s.n5);
-        // N4 = 3×3(1×1(C4) + up(N5)), ReLU (without `+ up(N5)` for
-        // `Neck::Lateral`).
+        // N4 = 3×3(1×1(C4) + up(N5)), ReLU (`+ up(N5)` only for
+        // `Neck::TopDown`).
         self.lateral[1].run(&s.feats[3], (s4, s4), false, batch, &mut s.cols, &mut s.sum);
-        if self.top_down {
+        if self.joins.from_stride_32() {
             add_upsampled(&mut s.sum, &s.n5, s5, c);
         }
         self.neck[1].run(&s.sum, (s4, s4), true, batch, &mut s.cols, &mut s.n4);
-        // N3 = 3×3(1×1(C3) + up(N4)), ReLU (likewise).
+        // N3 = 3×3(1×1(C3) + up(N4)), ReLU (without `+ up(N4)` for
+        // `Neck::Lateral`).
         self.lateral[0].run(&s.feats[2], (s3, s3), false, batch, &mut s.cols, &mut s.sum);
-        if self.top_down {
+        if self.joins.from_stride_16() {
             add_upsampled(&mut s.sum, &s.n4, s4, c);
         }
         self.neck[0].run(&s.sum, (s3, s3), true, batch, &mut s.cols, &mut s.n3);
@@ -457,7 +459,11 @@ mod tests {
     /// does not depend on the CPU: bit for bit on any machine.
     #[test]
     fn per_image_path_equals_the_graph_bit_for_bit() {
-        for neck in [crate::Neck::TopDown, crate::Neck::Lateral] {
+        for neck in [
+            crate::Neck::TopDown,
+            crate::Neck::Lateral,
+            crate::Neck::TopDown16,
+        ] {
             per_image_path_equals_the_graph_with(neck);
         }
     }

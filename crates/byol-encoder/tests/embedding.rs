@@ -300,15 +300,18 @@ fn forward_is_standardise_then_forward_standardised() {
 }
 
 /// A configuration written before `neck` existed reads as `TopDown`; the
-/// names parse and print back; a wrong name is a typed error naming it.
+/// names parse and print back, as in JSON; a wrong name is a typed error
+/// naming it.
 #[test]
 fn neck_parses_and_defaults_to_top_down() {
     use byol_encoder::Neck;
     let old = r#"{"image_size":64,"backbone_channels":[8,16,32,64,64],"neck_channels":32,"pool_grids":[2,2,2],"pooling":"mean"}"#;
     let cfg: EncoderConfig = serde_json::from_str(old).expect("old config");
     assert_eq!(cfg.neck, Neck::TopDown);
-    for n in [Neck::TopDown, Neck::Lateral] {
+    for n in [Neck::TopDown, Neck::Lateral, Neck::TopDown16] {
         assert_eq!(n.to_string().parse::<Neck>().expect("parse"), n);
+        // The configuration files spell it as the command line does.
+        assert_eq!(serde_json::to_string(&n).expect("json"), format!("\"{n}\""));
     }
     match "bottom-up".parse::<Neck>() {
         Err(EncoderError::Config { field, reason }) => {
@@ -319,15 +322,16 @@ fn neck_parses_and_defaults_to_top_down() {
     }
 }
 
-/// With the lateral neck the top three rows of stride-8 cells see only the
-/// image's top 32 rows (their receptive field): changing the rows from 40
-/// down leaves them as they were, while the top-down neck carries the
-/// change to them through the stride-16 and stride-32 features.
+/// Each neck keeps a cell to its receptive field. Stride-8 rows 0–2 see
+/// the image's top 32 rows through C3 alone, top 48 through N4 and all of
+/// it through N5; stride-16 row 1 sees the top 48 rows through C4 and all
+/// of it through N5. Replacing the rows from 40 (or 48) down leaves them
+/// as they were exactly when the neck has no path that reaches there.
 #[test]
-fn the_lateral_neck_keeps_each_cell_to_its_receptive_field() {
+fn each_neck_keeps_each_cell_to_its_receptive_field() {
     use byol_encoder::Neck;
     let images = batch(1, 64);
-    for neck in [Neck::TopDown, Neck::Lateral] {
+    for neck in [Neck::TopDown, Neck::Lateral, Neck::TopDown16] {
         let cfg = EncoderConfig {
             neck,
             ..EncoderConfig::default()
@@ -336,30 +340,37 @@ fn the_lateral_neck_keeps_each_cell_to_its_receptive_field() {
         let net = enc.net();
         let x = byol_encoder::images_to_tensor(&images, enc.config(), enc.device()).expect("x");
         let y = net.standardise(&x).expect("standardise");
-        // Rows 40..64 replaced by a bright bar.
-        let top = y.narrow(1, 0, 40).expect("top");
-        let bar = (y
-            .narrow(1, 40, 24)
-            .expect("bottom")
-            .ones_like()
-            .expect("ones")
-            * 3.0)
-            .expect("bar");
-        let changed = candle_core::Tensor::cat(&[top, bar], 1).expect("cat");
-        let rows = |h: &byol_encoder::HeadOutputs| {
-            h.levels[0]
-                .narrow(1, 0, 3)
-                .and_then(|t| t.flatten_all())
-                .and_then(|t| t.to_vec1::<f32>())
-                .expect("rows")
-        };
-        let a = rows(&net.forward_standardised(&y).expect("a"));
-        let b = rows(&net.forward_standardised(&changed).expect("b"));
-        assert_eq!(
-            a == b,
-            neck == Neck::Lateral,
-            "{neck} neck: top stride-8 rows unchanged = {}",
-            a == b
-        );
+        // (level, its rows, first image row replaced by a bright bar,
+        // whether the rows should stay as they were).
+        let cases = [
+            (0, 0..3, 40, neck == Neck::Lateral),
+            (1, 1..2, 48, neck != Neck::TopDown),
+        ];
+        for (level, rows, from, unchanged) in cases {
+            let top = y.narrow(1, 0, from).expect("top");
+            let bar = (y
+                .narrow(1, from, 64 - from)
+                .expect("bottom")
+                .ones_like()
+                .expect("ones")
+                * 3.0)
+                .expect("bar");
+            let changed = candle_core::Tensor::cat(&[top, bar], 1).expect("cat");
+            let read = |h: &byol_encoder::HeadOutputs| {
+                h.levels[level]
+                    .narrow(1, rows.start, rows.len())
+                    .and_then(|t| t.flatten_all())
+                    .and_then(|t| t.to_vec1::<f32>())
+                    .expect("rows")
+            };
+            let a = read(&net.forward_standardised(&y).expect("a"));
+            let b = read(&net.forward_standardised(&changed).expect("b"));
+            assert_eq!(
+                a == b,
+                unchanged,
+                "{neck} neck, level {level} rows {rows:?}, image rows {from}.. replaced: unchanged = {}",
+                a == b
+            );
+        }
     }
 }

@@ -497,7 +497,7 @@ recipe! {
     optional {
         /// Width multiple of the backbone and neck channels (default: 1, channels 8-16-32-64-64 and neck 32).
         width: f64,
-        /// How the detector's scales are joined before its heads, `top-down` (FPN-like) or `lateral` (each scale on its own; default: top-down; `byol_encoder::Neck`).
+        /// How the detector's scales are joined before its heads, `top-down` (FPN-like), `lateral` (each scale on its own) or `top-down-16` (no path from stride 32; default: top-down; `byol_encoder::Neck`).
         neck: byol_encoder::Neck,
         /// Share of 64-image groups rendered with the warehouse's floor, ceiling and walls in colours drawn uniformly from the RGB cube, the gates unchanged (default: 0, the warehouse's own colours; domain randomisation of the background, `gate_render::RoomColors::random`).
         room_color_prob: f32,

@@ -313,6 +313,12 @@ mod tests {
         )
         .unwrap();
         assert_eq!(configs(&lateral).1.neck, byol_encoder::Neck::Lateral);
+        let no_32 = load::<EncoderRecipe, _>(
+            &file.with_file_name("encoder-giou-top-down-16.toml"),
+            &EncoderOverrides::default(),
+        )
+        .unwrap();
+        assert_eq!(configs(&no_32).1.neck, byol_encoder::Neck::TopDown16);
         // The GIoU recipe: box loss, IoU-aware objectness and width reach
         // the configs, the rest is the clean recipe's; a flag overrides.
         let giou_file = file.with_file_name("encoder-giou.toml");
