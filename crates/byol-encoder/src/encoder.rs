@@ -5,7 +5,8 @@
 //! backbone: five 3×3 stride-2 convolutions (ReLU) → C3 (S/8), C4 (S/16), C5 (S/32)
 //! neck (top-down, FPN-like): N5 = 1×1(C5); N4 = 3×3(1×1(C4) + up(N5)); N3 = 3×3(1×1(C3) + up(N4))
 //!       (`neck = lateral`: N4 = 3×3(1×1(C4)), N3 = 3×3(1×1(C3)), no path between scales;
-//!       `neck = top-down-16`: N4 = 3×3(1×1(C4)), N3 as top-down, no path from stride 32)
+//!       `neck = top-down-16`: N4 = 3×3(1×1(C4)), N3 as top-down, no path from stride 32;
+//!       `neck_depth = d`: N3 and N4 each through d 3×3 convolutions instead of one)
 //! head: one 1×1 convolution per scale → [N, h, w, 13]
 //!       (objectness logit, box dx dy ln w ln h, four corners' dx dy)
 //! embedding z: each head output (objectness as a probability) average-pooled to a grid
@@ -55,6 +56,10 @@ pub struct EncoderConfig {
     pub backbone_channels: [usize; 5],
     /// Channels of the neck (default: 32).
     pub neck_channels: usize,
+    /// 3×3 convolutions (each with its ReLU) of the neck at strides 8 and
+    /// 16, at least 1 (default: 1). The first of each is `neck.{3,4}`, the
+    /// further ones `neck.{3,4}_{1..}`.
+    pub neck_depth: usize,
     /// Side of the grid each head output (strides 8, 16, 32) is
     /// average-pooled to for the embedding, at most its scale's grid
     /// (`image_size / stride`); one that does not divide it is pooled in
@@ -74,6 +79,7 @@ impl Default for EncoderConfig {
             image_size: 64,
             backbone_channels: [8, 16, 32, 64, 64],
             neck_channels: 32,
+            neck_depth: 1,
             pool_grids: [2, 2, 2],
             pooling: Pooling::Mean,
             neck: Neck::TopDown,
@@ -217,6 +223,12 @@ impl EncoderConfig {
                 reason: "must be > 0".into(),
             });
         }
+        if !(1..=8).contains(&self.neck_depth) {
+            return Err(EncoderError::Config {
+                field: "neck_depth",
+                reason: format!("must be in 1..=8, got {}", self.neck_depth),
+            });
+        }
         for (l, (&g, &cells)) in self
             .pool_grids
             .iter()
@@ -278,13 +290,17 @@ pub struct HeadOutputs {
 
 /// The detector network (a candle module; weights live in the caller's
 /// [`VarBuilder`]). Stable tensor names: `backbone.{0..4}`, `lateral.{3,4,5}`,
-/// `neck.{3,4}`, `head.{3,4,5}`, each with `.weight` and `.bias`.
+/// `neck.{3,4}` (and `neck.{3,4}_{k}` for `k` in `1..neck_depth`),
+/// `head.{3,4,5}`, each with `.weight` and `.bias`.
 #[derive(Clone, Debug)]
 pub struct GateEncoder {
     cfg: EncoderConfig,
     backbone: Vec<ConvNhwc>,
     lateral: [ConvNhwc; 3],
     neck: [ConvNhwc; 2],
+    /// The further 3×3 convolutions at strides 8 and 16 (`neck_depth − 1`
+    /// each).
+    neck_more: [Vec<ConvNhwc>; 2],
     head: [ConvNhwc; 3],
 }
 
@@ -315,6 +331,12 @@ impl GateEncoder {
             ConvNhwc::new(nc, nc, 3, 1, vb.pp("neck.3"))?,
             ConvNhwc::new(nc, nc, 3, 1, vb.pp("neck.4"))?,
         ];
+        let more = |l: usize| -> Result<Vec<ConvNhwc>> {
+            (1..cfg.neck_depth)
+                .map(|k| Ok(ConvNhwc::new(nc, nc, 3, 1, vb.pp(format!("neck.{l}_{k}")))?))
+                .collect()
+        };
+        let neck_more = [more(3)?, more(4)?];
         let head = [
             ConvNhwc::new(nc, HEAD_CHANNELS, 1, 1, vb.pp("head.3"))?,
             ConvNhwc::new(nc, HEAD_CHANNELS, 1, 1, vb.pp("head.4"))?,
@@ -325,6 +347,7 @@ impl GateEncoder {
             backbone,
             lateral,
             neck,
+            neck_more,
             head,
         })
     }
@@ -364,6 +387,11 @@ impl GateEncoder {
         (&self.backbone, &self.lateral, &self.neck, &self.head)
     }
 
+    /// The neck's further 3×3 convolutions at strides 8 and 16.
+    pub(crate) fn neck_more(&self) -> &[Vec<ConvNhwc>; 2] {
+        &self.neck_more
+    }
+
     /// Runs the detector on `x`, `[N, S, S, 3]` floats in [0, 1], as candle
     /// ops over the whole batch (differentiable; for training). Inference
     /// goes through [`crate::infer::forward_per_image`], which gives the
@@ -390,12 +418,18 @@ impl GateEncoder {
         if neck.from_stride_32() {
             n4 = (n4 + upsample2x(&n5)?)?;
         }
-        let n4 = self.neck[1].forward(&n4)?.relu()?;
+        let mut n4 = self.neck[1].forward(&n4)?.relu()?;
+        for conv in &self.neck_more[1] {
+            n4 = conv.forward(&n4)?.relu()?;
+        }
         let mut n3 = self.lateral[0].forward(&feats[2])?;
         if neck.from_stride_16() {
             n3 = (n3 + upsample2x(&n4)?)?;
         }
-        let n3 = self.neck[0].forward(&n3)?.relu()?;
+        let mut n3 = self.neck[0].forward(&n3)?.relu()?;
+        for conv in &self.neck_more[0] {
+            n3 = conv.forward(&n3)?.relu()?;
+        }
         Ok(HeadOutputs {
             levels: [
                 self.head[0].forward(&n3)?,

@@ -211,6 +211,7 @@ pub(crate) struct NetPlan {
     backbone: Vec<ConvPlan>,
     lateral: [ConvPlan; 3],
     neck: [ConvPlan; 2],
+    neck_more: [Vec<ConvPlan>; 2],
     head: [ConvPlan; 3],
     size: usize,
     /// Which top-down paths the neck has.
@@ -252,6 +253,10 @@ impl NetPlan {
             backbone: parts.0.iter().map(plan).collect::<Result<_>>()?,
             lateral: [plan(&parts.1[0])?, plan(&parts.1[1])?, plan(&parts.1[2])?],
             neck: [plan(&parts.2[0])?, plan(&parts.2[1])?],
+            neck_more: [
+                net.neck_more()[0].iter().map(plan).collect::<Result<_>>()?,
+                net.neck_more()[1].iter().map(plan).collect::<Result<_>>()?,
+            ],
             head: [plan(&parts.3[0])?, plan(&parts.3[1])?, plan(&parts.3[2])?],
             size: net.config().image_size,
             joins: net.config().neck,
@@ -282,6 +287,10 @@ impl NetPlan {
             add_upsampled(&mut s.sum, &s.n5, s5, c);
         }
         self.neck[1].run(&s.sum, (s4, s4), true, batch, &mut s.cols, &mut s.n4);
+        for conv in &self.neck_more[1] {
+            conv.run(&s.n4, (s4, s4), true, batch, &mut s.cols, &mut s.sum);
+            std::mem::swap(&mut s.n4, &mut s.sum);
+        }
         // N3 = 3×3(1×1(C3) + up(N4)), ReLU (without `+ up(N4)` for
         // `Neck::Lateral`).
         self.lateral[0].run(&s.feats[2], (s3, s3), false, batch, &mut s.cols, &mut s.sum);
@@ -289,6 +298,10 @@ impl NetPlan {
             add_upsampled(&mut s.sum, &s.n4, s4, c);
         }
         self.neck[0].run(&s.sum, (s3, s3), true, batch, &mut s.cols, &mut s.n3);
+        for conv in &self.neck_more[0] {
+            conv.run(&s.n3, (s3, s3), true, batch, &mut s.cols, &mut s.sum);
+            std::mem::swap(&mut s.n3, &mut s.sum);
+        }
         // Heads on N3, N4 and ReLU(N5).
         s.n5_relu.clear();
         s.n5_relu.extend(s.n5.iter().map(|v| v.max(0.0)));
@@ -472,6 +485,8 @@ mod tests {
         let cfg = EncoderConfig {
             backbone_channels: [8, 16, 32, 48, 56],
             neck,
+            // The top-down neck at depth 1, the others at depth 2.
+            neck_depth: if neck == crate::Neck::TopDown { 1 } else { 2 },
             ..EncoderConfig::default()
         };
         let enc = Encoder::new(cfg, 3).expect("encoder");

@@ -170,6 +170,13 @@ fn bad_configurations_name_the_field() {
         ),
         (
             EncoderConfig {
+                neck_depth: 0,
+                ..Default::default()
+            },
+            "neck_depth",
+        ),
+        (
+            EncoderConfig {
                 backbone_channels: [8, 0, 32, 64, 64],
                 ..Default::default()
             },
@@ -373,4 +380,60 @@ fn each_neck_keeps_each_cell_to_its_receptive_field() {
             );
         }
     }
+}
+
+/// A deeper neck adds `neck.{3,4}_{k}` (3×3, neck channels to neck
+/// channels), saves and loads with them, and a file without them is a
+/// typed error naming the first one missing.
+#[test]
+fn a_deeper_neck_has_named_layers_that_round_trip() {
+    let cfg = EncoderConfig {
+        neck_depth: 3,
+        ..EncoderConfig::default()
+    };
+    let enc = Encoder::new(cfg.clone(), 2).expect("encoder");
+    let names: Vec<String> = {
+        let data = enc.varmap().data().lock().expect("lock");
+        let mut v: Vec<String> = data.keys().cloned().collect();
+        v.sort();
+        v
+    };
+    for l in [3, 4] {
+        for k in [1, 2] {
+            let name = format!("neck.{l}_{k}.weight");
+            assert!(names.contains(&name), "{name} missing from {names:?}");
+        }
+    }
+    let shallow = Encoder::new(EncoderConfig::default(), 2).expect("shallow");
+    assert_eq!(
+        names.len(),
+        shallow.varmap().data().lock().expect("lock").len() + 8
+    );
+    let dir = std::env::temp_dir().join(format!("neck-depth-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let path = dir.join("deep.safetensors");
+    enc.save(&path).expect("save");
+    let back = Encoder::load(&path).expect("load");
+    assert_eq!(back.config(), &cfg);
+    let images = batch(3, 64);
+    assert_eq!(
+        enc.embed_vec(&images).expect("a"),
+        back.embed_vec(&images).expect("b")
+    );
+    // The shallow network's tensors under the deep configuration.
+    let tensors = byol_encoder::encoder::var_tensors(shallow.varmap()).expect("shallow tensors");
+    byol_encoder::checkpoint::save_set(
+        &path,
+        &tensors,
+        &serde_json::to_string(&cfg).expect("json"),
+        None,
+    )
+    .expect("rewrite");
+    match Encoder::load(&path) {
+        Err(EncoderError::MissingTensor { name, .. }) => {
+            assert!(name.starts_with("neck.") && name.contains('_'), "{name}")
+        }
+        other => panic!("missing layers accepted: {other:?}"),
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -499,6 +499,8 @@ recipe! {
         width: f64,
         /// How the detector's scales are joined before its heads, `top-down` (FPN-like), `lateral` (each scale on its own) or `top-down-16` (no path from stride 32; default: top-down; `byol_encoder::Neck`).
         neck: byol_encoder::Neck,
+        /// 3×3 convolutions of the detector's neck at strides 8 and 16 (default: 1; `byol_encoder::EncoderConfig::neck_depth`).
+        neck_depth: usize,
         /// Share of 64-image groups rendered with the warehouse's floor, ceiling and walls in colours drawn uniformly from the RGB cube, the gates unchanged (default: 0, the warehouse's own colours; domain randomisation of the background, `gate_render::RoomColors::random`).
         room_color_prob: f32,
         /// Centre-sampling radius of the detection targets in strides (default: 0, the centre cell only; `byol_encoder::DetectionConfig::center_radius`).
@@ -548,6 +550,11 @@ impl Recipe for EncoderRecipe {
         check(self.batch >= 2, "batch", || "must be at least 2".into())?;
         if let Some(w) = self.width {
             positive("width", w)?;
+        }
+        if let Some(d) = self.neck_depth {
+            check((1..=8).contains(&d), "neck_depth", || {
+                format!("must be in 1..=8, got {d}")
+            })?;
         }
         if let Some(r) = self.center_radius {
             non_negative("center_radius", r.into())?;
@@ -979,6 +986,8 @@ mod tests {
             ("max_cutout_px = 3\n", Some("`max_cutout_px`")),
             ("min_cutout_px = 0\n", Some("`min_cutout_px`")),
             ("max_cutouts = 0\n", Some("`max_cutouts`")),
+            ("neck_depth = 0\n", Some("`neck_depth`")),
+            ("neck = \"bottom-up\"\n", Some("neck")),
             ("cutout_prob = 1.5\n", Some("`cutout_prob`")),
             (
                 "cutout_pixel_color_prob = -0.1\n",

@@ -76,6 +76,9 @@ pub fn configs(recipe: &EncoderRecipe) -> (TrainConfig, EncoderConfig) {
     if let Some(n) = recipe.neck {
         enc.neck = n;
     }
+    if let Some(d) = recipe.neck_depth {
+        enc.neck_depth = d;
+    }
     (train, enc)
 }
 
@@ -313,6 +316,12 @@ mod tests {
         )
         .unwrap();
         assert_eq!(configs(&lateral).1.neck, byol_encoder::Neck::Lateral);
+        assert_eq!(configs(&lateral).1.neck_depth, 1);
+        let deep = EncoderRecipe {
+            neck_depth: Some(2),
+            ..lateral.clone()
+        };
+        assert_eq!(configs(&deep).1.neck_depth, 2);
         let no_32 = load::<EncoderRecipe, _>(
             &file.with_file_name("encoder-giou-top-down-16.toml"),
             &EncoderOverrides::default(),
