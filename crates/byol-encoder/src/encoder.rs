@@ -87,9 +87,9 @@ impl Default for EncoderConfig {
     }
 }
 
-/// How [`GateEncoder`] joins its backbone's scales before the heads; both
-/// have the same tensors (`lateral.*`, `neck.*`), so the same parameter
-/// count and checkpoint layout.
+/// How [`GateEncoder`] joins its backbone's scales before the heads; all
+/// three have the same tensors (`lateral.*`, `neck.*`), so the same
+/// parameter count and checkpoint layout.
 ///
 /// With [`Neck::TopDown`] every scale's head also sees the stride-32
 /// features, upsampled: at 64 px each of their cells covers the whole
