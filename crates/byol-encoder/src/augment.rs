@@ -27,6 +27,20 @@
 //! it scatters are what the test's blue boxes resemble; nothing of the test
 //! disturbances is rendered for it.
 //!
+//! One more of the same kind, off by default and not the paper's:
+//! **backdrops behind the gates** (`AugmentConfig::backdrop_prob`), random
+//! backgrounds for the objects to detect as in cut-paste-learn (Dwibedi et
+//! al. 2017) and domain randomisation (Tobin et al. 2017). A gate whose
+//! opening is wholly in the image (all four corners, none of it behind a
+//! nearer gate) gets, with that probability, the pixels inside its opening
+//! replaced by those of another image of the batch, from a random place of
+//! it: the frame stays, what is seen through it changes. Gates of the view
+//! seen through the opening are covered as by a pasted rectangle (gone when
+//! the opening holds their whole box, occluded when more than half), and a
+//! gate of the source whose whole box lands inside the opening is a gate of
+//! the view. Nothing of the test disturbances is rendered for it; what
+//! fills an opening is the dataset's own views.
+//!
 //! Two more, off by default and not the paper's: BYOL's own colour
 //! augmentations (Grill et al. 2020, after SimCLR): **colour jitter**
 //! (`AugmentConfig::color_jitter_prob`; brightness, contrast and saturation
@@ -78,6 +92,11 @@ pub struct AugmentConfig {
     pub min_paste_px: usize,
     /// Largest pasted rectangle side in pixels (default: 24).
     pub max_paste_px: usize,
+    /// Probability that a gate whose opening is wholly in view gets
+    /// another view of the batch behind it, the pixels inside its opening
+    /// replaced (see the module docs; [`augment_batch_labelled`]; default:
+    /// 0, off as in the paper; [`augment_batch`] never does it).
+    pub backdrop_prob: f32,
     /// Probability that a view gets colour jitter (default: 0, off as in
     /// the paper; BYOL's is 0.8).
     pub color_jitter_prob: f32,
@@ -111,6 +130,7 @@ impl Default for AugmentConfig {
             max_pastes: 3,
             min_paste_px: 8,
             max_paste_px: 24,
+            backdrop_prob: 0.0,
             color_jitter_prob: 0.0,
             jitter_brightness: 0.4,
             jitter_contrast: 0.4,
@@ -131,6 +151,7 @@ impl AugmentConfig {
             ("cutout_prob", self.cutout_prob, 1.0),
             ("cutout_pixel_color_prob", self.cutout_pixel_color_prob, 1.0),
             ("paste_prob", self.paste_prob, 1.0),
+            ("backdrop_prob", self.backdrop_prob, 1.0),
             ("color_jitter_prob", self.color_jitter_prob, 1.0),
             ("grayscale_prob", self.grayscale_prob, 1.0),
             ("jitter_brightness", self.jitter_brightness, 1.0),
@@ -346,8 +367,8 @@ pub fn cutout_color(img: &mut [f32], h: usize, w: usize, cfg: &AugmentConfig, rn
 /// One augmented view of every image of an `[n, h, w, 3]` batch; image `i`
 /// draws from a generator seeded by `(seed, i)`, so the result does not
 /// depend on the thread count. Colour jitter and grayscale (when on), random
-/// convolution and cutout-color: `cfg.paste_prob` is ignored (pasting needs the labels,
-/// [`augment_batch_labelled`]).
+/// convolution and cutout-color: `cfg.paste_prob` and `cfg.backdrop_prob`
+/// are ignored (both need the labels, [`augment_batch_labelled`]).
 pub fn augment_batch(
     images: &[f32],
     n: usize,
@@ -382,13 +403,16 @@ fn convolve_and_cut(img: &mut [f32], h: usize, w: usize, cfg: &AugmentConfig, mu
 }
 
 /// One augmented view of every image of an `[n, h, w, 3]` batch with its
-/// detection labels: with probability `cfg.paste_prob` 1 to
-/// `cfg.max_pastes` rectangles of other images of the batch are pasted in
-/// (labels moved, cut or covered as the module docs say), then the view
-/// gets [`augment_batch`]'s colour jitter, grayscale, random convolution
-/// and cutout-color, drawn exactly as there (the pastes draw from a generator of their own, so
-/// with `paste_prob = 0` the images equal [`augment_batch`]'s bit for bit
-/// and the labels are `truth`'s). Independent of the thread count.
+/// detection labels: each gate whose opening is wholly in view gets, with
+/// probability `cfg.backdrop_prob`, another image of the batch behind it;
+/// then with probability `cfg.paste_prob` 1 to `cfg.max_pastes`
+/// rectangles of other images of the batch are pasted in (labels moved,
+/// cut or covered as the module docs say); then the view gets
+/// [`augment_batch`]'s colour jitter, grayscale, random convolution and
+/// cutout-color, drawn exactly as there (backdrops and pastes draw from
+/// generators of their own, so with both probabilities 0 the images equal
+/// [`augment_batch`]'s bit for bit and the labels are `truth`'s).
+/// Independent of the thread count.
 ///
 /// # Panics
 /// If `images` holds fewer than `n` images of `h × w × 3` or `truth` has
@@ -416,6 +440,12 @@ pub fn augment_batch_labelled(
         .zip(labels.par_iter_mut())
         .enumerate()
         .for_each(|(i, (img, lab))| {
+            if cfg.backdrop_prob > 0.0 && n > 1 {
+                let mut rng = SmallRng::seed_from_u64(
+                    seed ^ 0xBAC4_D809_5EED_F1E1 ^ (i as u64).wrapping_mul(0xA076_1D64_78BD_642F),
+                );
+                backdrops(img, lab, images, truth, i, n, h, w, cfg, &mut rng);
+            }
             if cfg.paste_prob > 0.0 && n > 1 {
                 let mut rng = SmallRng::seed_from_u64(
                     seed ^ 0xC0FF_EE00_D15E_A5E5 ^ (i as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93),
@@ -441,6 +471,157 @@ pub fn augment_batch_labelled(
             convolve_and_cut(img, h, w, cfg, image_rng(seed, i));
         });
     (out, labels)
+}
+
+/// Whether pixel centre `p` lies in the convex quadrilateral `q` (either
+/// winding; on an edge counts as inside).
+fn in_quad(q: &[glam::Vec2; 4], p: glam::Vec2) -> bool {
+    let mut sign = 0.0f32;
+    for k in 0..4 {
+        let (a, b) = (q[k], q[(k + 1) % 4]);
+        let c = (b - a).perp_dot(p - a);
+        if c != 0.0 {
+            if sign * c < 0.0 {
+                return false;
+            }
+            sign = c;
+        }
+    }
+    true
+}
+
+/// Share of the pixel centres of box `b` inside quad `q` (`None` when the
+/// box holds no pixel centre).
+fn share_in_quad(q: &[glam::Vec2; 4], b: [f32; 4]) -> Option<f32> {
+    let (x0, y0) = ((b[0] - 0.5).ceil().max(0.0), (b[1] - 0.5).ceil().max(0.0));
+    let (x1, y1) = ((b[2] - 0.5).ceil(), (b[3] - 0.5).ceil());
+    let (mut all, mut inside) = (0usize, 0usize);
+    let mut y = y0;
+    while y < y1 {
+        let mut x = x0;
+        while x < x1 {
+            all += 1;
+            inside += usize::from(in_quad(q, glam::Vec2::new(x + 0.5, y + 0.5)));
+            x += 1.0;
+        }
+        y += 1.0;
+    }
+    (all > 0).then(|| inside as f32 / all as f32)
+}
+
+/// The pixel bounds `[x0, y0, x1, y1)` of gate `g`'s opening when it lies
+/// wholly in an `h × w` image, in front of the camera, not occluded, and
+/// covers at least 2 × 2 px.
+fn opening_in_view(g: &GateTruth, h: usize, w: usize) -> Option<[usize; 4]> {
+    let (wf, hf) = (w as f32, h as f32);
+    let inside = g
+        .corners_px
+        .iter()
+        .all(|c| c.is_finite() && (0.0..=wf).contains(&c.x) && (0.0..=hf).contains(&c.y));
+    if !(g.in_frame && g.corners_in_front && !g.occluded && inside) {
+        return None;
+    }
+    let xs = g.corners_px.map(|c| c.x);
+    let ys = g.corners_px.map(|c| c.y);
+    let lo = |v: [f32; 4]| v.iter().copied().fold(f32::INFINITY, f32::min).floor() as usize;
+    let hi = |v: [f32; 4], n: usize| {
+        (v.iter().copied().fold(f32::NEG_INFINITY, f32::max).ceil() as usize).min(n)
+    };
+    let b = [lo(xs), lo(ys), hi(xs, w), hi(ys, h)];
+    (b[2] >= b[0] + 2 && b[3] >= b[1] + 2).then_some(b)
+}
+
+/// Backdrops behind the gates of view `i` (labels `lab`, its own truth
+/// so far): see the module docs.
+#[allow(clippy::too_many_arguments)]
+fn backdrops(
+    img: &mut [f32],
+    lab: &mut Vec<GateTruth>,
+    images: &[f32],
+    truth: &[Vec<GateTruth>],
+    i: usize,
+    n: usize,
+    h: usize,
+    w: usize,
+    cfg: &AugmentConfig,
+    rng: &mut SmallRng,
+) {
+    let len = h * w * 3;
+    let own = lab.clone();
+    for g in &own {
+        let Some([bx0, by0, bx1, by1]) = opening_in_view(g, h, w) else {
+            continue;
+        };
+        // Covered by an earlier backdrop: nothing of it is left to fill.
+        let still = lab
+            .iter()
+            .any(|o| o.gate == g.gate && o.bbox_px == g.bbox_px && !o.occluded);
+        if !still || rng.random::<f32>() >= cfg.backdrop_prob {
+            continue;
+        }
+        let opening = [bx0 as f32, by0 as f32, bx1 as f32, by1 as f32];
+        // A nearer gate over the opening would be painted over: leave it.
+        let nearer = own
+            .iter()
+            .any(|o| o.in_frame && o.depth_m < g.depth_m && overlap_area(o.bbox_px, opening) > 0.0);
+        if nearer {
+            continue;
+        }
+        let j = (i + rng.random_range(1..n)) % n;
+        let (bw, bh) = (bx1 - bx0, by1 - by0);
+        let (sx, sy) = (rng.random_range(0..=w - bw), rng.random_range(0..=h - bh));
+        let src = &images[j * len..][..len];
+        let q = &g.corners_px;
+        for y in by0..by1 {
+            for x in bx0..bx1 {
+                if in_quad(q, glam::Vec2::new(x as f32 + 0.5, y as f32 + 0.5)) {
+                    let s = ((sy + y - by0) * w + sx + x - bx0) * 3;
+                    img[(y * w + x) * 3..][..3].copy_from_slice(&src[s..s + 3]);
+                }
+            }
+        }
+        // The view's gates seen through the opening.
+        lab.retain_mut(|o| {
+            if !o.in_frame || (o.gate == g.gate && o.bbox_px == g.bbox_px) {
+                return true;
+            }
+            match share_in_quad(q, o.bbox_px) {
+                Some(s) if s >= 1.0 => false,
+                Some(s) => {
+                    if s > 0.5 {
+                        o.occluded = true;
+                    }
+                    true
+                }
+                None => true,
+            }
+        });
+        // Whole gates of the source that land inside the opening.
+        let (tx, ty) = (bx0 as f32 - sx as f32, by0 as f32 - sy as f32);
+        let (wf, hf) = (w as f32, h as f32);
+        for s in &truth[j] {
+            let [x0, y0, x1, y1] = s.bbox_px;
+            let interior = x0 > 0.0 && y0 > 0.0 && x1 < wf && y1 < hf;
+            let moved = [x0 + tx, y0 + ty, x1 + tx, y1 + ty];
+            let corners = [
+                glam::Vec2::new(moved[0], moved[1]),
+                glam::Vec2::new(moved[2], moved[1]),
+                glam::Vec2::new(moved[2], moved[3]),
+                glam::Vec2::new(moved[0], moved[3]),
+            ];
+            if s.in_frame && interior && corners.iter().all(|&c| in_quad(q, c)) {
+                let mut m = *s;
+                m.bbox_px = moved;
+                for c in &mut m.corners_px {
+                    c.x += tx;
+                    c.y += ty;
+                }
+                m.center_normalized.x += 2.0 * tx / wf;
+                m.center_normalized.y += 2.0 * ty / hf;
+                lab.push(m);
+            }
+        }
+    }
 }
 
 /// Pastes one random rectangle of `src` (labels `src_truth`) into `img`

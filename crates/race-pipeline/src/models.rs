@@ -213,7 +213,7 @@ impl LoadedStudent {
 
 /// What the encoder at `path` saw in training beyond the paper's
 /// augmentations, as its card records it (its dataset's `room_color_prob`
-/// and `byol_encoder::AugmentConfig`'s `paste_prob`, `color_jitter_prob`,
+/// and `byol_encoder::AugmentConfig`'s `paste_prob`, `backdrop_prob`, `color_jitter_prob`,
 /// `grayscale_prob`, `cutout_pixel_color_prob` above 0, and cutout-color
 /// settings other than the default), e.g.
 /// "rectangles of other views pasted in (p = 0.5)"; `None` when nothing
@@ -235,6 +235,12 @@ pub fn encoder_extras(path: &Path) -> Option<String> {
         parts.push(format!(
             "rectangles of other views pasted in (p = {})",
             a.paste_prob
+        ));
+    }
+    if a.backdrop_prob > 0.0 {
+        parts.push(format!(
+            "other views behind the gates' openings (p = {} a gate)",
+            a.backdrop_prob
         ));
     }
     let defaults = byol_encoder::AugmentConfig::default();
@@ -575,6 +581,16 @@ mod tests {
         let x = encoder_extras(&p).unwrap();
         assert!(
             x.contains("(p = 0.5), cutout-color at p = 0.8, up to 8 rectangles of 4–20 px (default: p = 0.5, up to 3 of 4–20 px), a share 1 of the cutouts in the colour of a random pixel of the view, colour jitter"),
+            "{x}"
+        );
+        let crate::card::CardDetails::Encoder(d) = &mut card.details else {
+            unreachable!()
+        };
+        d.training.augment.backdrop_prob = 0.5;
+        let p = with_card("backdrop-encoder", &card.to_json());
+        let x = encoder_extras(&p).unwrap();
+        assert!(
+            x.contains("pasted in (p = 0.5), other views behind the gates' openings (p = 0.5 a gate), cutout-color"),
             "{x}"
         );
         let crate::card::CardDetails::Encoder(d) = &mut card.details else {

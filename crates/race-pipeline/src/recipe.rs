@@ -507,6 +507,8 @@ recipe! {
         center_radius: f32,
         /// Probability that a training view gets rectangles of other views of the batch pasted in, labels moved with them (default: 0, as in the paper; `byol_encoder::AugmentConfig::paste_prob`).
         paste_prob: f32,
+        /// Probability that a gate whose opening is wholly in a training view gets another view of the batch behind it, the pixels inside its opening replaced, labels covered and carried as by a paste (default: 0, as in the paper; `byol_encoder::AugmentConfig::backdrop_prob`).
+        backdrop_prob: f32,
         /// Probability that a training view gets cutout-color rectangles (default: 0.5, `byol_encoder::AugmentConfig::cutout_prob`).
         cutout_prob: f32,
         /// Most cutout-color rectangles per view (default: 3).
@@ -561,6 +563,9 @@ impl Recipe for EncoderRecipe {
         }
         if let Some(p) = self.paste_prob {
             probability("paste_prob", p.into())?;
+        }
+        if let Some(p) = self.backdrop_prob {
+            probability("backdrop_prob", p.into())?;
         }
         if let Some(p) = self.room_color_prob {
             probability("room_color_prob", p.into())?;
@@ -989,6 +994,7 @@ mod tests {
             ("neck_depth = 0\n", Some("`neck_depth`")),
             ("neck = \"bottom-up\"\n", Some("neck")),
             ("cutout_prob = 1.5\n", Some("`cutout_prob`")),
+            ("backdrop_prob = -0.5\n", Some("`backdrop_prob`")),
             (
                 "cutout_pixel_color_prob = -0.1\n",
                 Some("`cutout_pixel_color_prob`"),

@@ -39,6 +39,9 @@ pub fn configs(recipe: &EncoderRecipe) -> (TrainConfig, EncoderConfig) {
     if let Some(p) = recipe.paste_prob {
         train.augment.paste_prob = p;
     }
+    if let Some(p) = recipe.backdrop_prob {
+        train.augment.backdrop_prob = p;
+    }
     if let Some(p) = recipe.cutout_prob {
         train.augment.cutout_prob = p;
     }
@@ -328,6 +331,15 @@ mod tests {
         )
         .unwrap();
         assert_eq!(configs(&no_32).1.neck, byol_encoder::Neck::TopDown16);
+        assert_eq!(configs(&lateral).0.augment.backdrop_prob, 0.0);
+        let backdrops = load::<EncoderRecipe, _>(
+            &file.with_file_name("encoder-giou-lateral-backdrops.toml"),
+            &EncoderOverrides::default(),
+        )
+        .unwrap();
+        let (train, enc) = configs(&backdrops);
+        assert_eq!(train.augment.backdrop_prob, 0.5);
+        assert_eq!(enc, configs(&lateral).1);
         // The GIoU recipe: box loss, IoU-aware objectness and width reach
         // the configs, the rest is the clean recipe's; a flag overrides.
         let giou_file = file.with_file_name("encoder-giou.toml");
