@@ -610,15 +610,7 @@ fn backdrops(
                 glam::Vec2::new(moved[0], moved[3]),
             ];
             if s.in_frame && interior && corners.iter().all(|&c| in_quad(q, c)) {
-                let mut m = *s;
-                m.bbox_px = moved;
-                for c in &mut m.corners_px {
-                    c.x += tx;
-                    c.y += ty;
-                }
-                m.center_normalized.x += 2.0 * tx / wf;
-                m.center_normalized.y += 2.0 * ty / hf;
-                lab.push(m);
+                lab.push(translated(s, tx, ty, w, h));
             }
         }
     }
@@ -674,17 +666,24 @@ fn paste_one(
         let inside =
             x0 >= src_rect[0] && y0 >= src_rect[1] && x1 <= src_rect[2] && y1 <= src_rect[3];
         if g.in_frame && interior && inside {
-            let mut m = *g;
-            m.bbox_px = [x0 + tx, y0 + ty, x1 + tx, y1 + ty];
-            for c in &mut m.corners_px {
-                c.x += tx;
-                c.y += ty;
-            }
-            m.center_normalized.x += 2.0 * tx / wf;
-            m.center_normalized.y += 2.0 * ty / hf;
-            lab.push(m);
+            lab.push(translated(g, tx, ty, w, h));
         }
     }
+}
+
+/// Gate `g` of an `h × w` image moved by `(tx, ty)` pixels with the pixels
+/// it sits on.
+fn translated(g: &GateTruth, tx: f32, ty: f32, w: usize, h: usize) -> GateTruth {
+    let mut m = *g;
+    let [x0, y0, x1, y1] = g.bbox_px;
+    m.bbox_px = [x0 + tx, y0 + ty, x1 + tx, y1 + ty];
+    for c in &mut m.corners_px {
+        c.x += tx;
+        c.y += ty;
+    }
+    m.center_normalized.x += 2.0 * tx / w as f32;
+    m.center_normalized.y += 2.0 * ty / h as f32;
+    m
 }
 
 fn box_area(b: [f32; 4]) -> f32 {
